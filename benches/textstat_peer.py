@@ -1,0 +1,45 @@
+#!/usr/bin/env python3
+"""Peer timing for `corplex bench`: textstat's whole-text Flesch-Kincaid
+grade on one corpus spec, with the items read by the peers' own reader
+(../shared/peers/reference.py), each given a final '.' when it lacks
+terminal punctuation and joined by newlines (textstat's
+`whole_text_terminal_punct_join` convention). Prints one JSON object.
+
+Usage: PY benches/textstat_peer.py --peers ../shared/peers [--repeat N] SPEC
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--peers", required=True)
+ap.add_argument("--repeat", type=int, default=3)
+ap.add_argument("spec")
+args = ap.parse_args()
+sys.path.insert(0, str(Path(args.peers).resolve()))
+import reference  # noqa: E402
+
+reference.ensure_cmudict(None)
+import textstat  # noqa: E402
+
+name, path, field = reference.parse_spec(args.spec, None)
+paths = [path] if path.exists() or "," not in str(path) else [Path(p) for p in str(path).split(",")]
+items = []
+for p in paths:
+    items.extend(reference.read_corpus(p, field, None)[0])
+text = "\n".join(reference.add_terminal(i) for i in items)
+ts = textstat.textstat
+ts.set_rounding_points(None)
+ts.flesch_kincaid_grade("Warm up the syllable dictionary once.")
+best = float("inf")
+grade = None
+for _ in range(max(1, args.repeat)):
+    reference._clear_textstat_caches()
+    t0 = time.perf_counter()
+    grade = ts.flesch_kincaid_grade(text)
+    best = min(best, time.perf_counter() - t0)
+print(json.dumps({"corpus": name, "items": len(items), "words": ts.lexicon_count(text),
+                  "sentences": ts.sentence_count(text), "syllables": ts.syllable_count(text),
+                  "grade": grade, "seconds": best}))

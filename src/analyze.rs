@@ -1,0 +1,119 @@
+//! The analysis pipeline: reader → [`Doc`] → metric accumulators, in
+//! parallel over chunks of items, merged exactly.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::corpus::{self, CorpusSpec, Item, ReadOptions, ReadReport};
+use crate::doc::Doc;
+use crate::error::{Error, Location, Result};
+use crate::metrics::{Accumulator, Groups, Summary};
+use crate::text::syllables::Syllables;
+
+/// Items per parallel chunk.
+const CHUNK_ITEMS: usize = 4096;
+/// Bytes of text per parallel chunk (whichever limit comes first).
+const CHUNK_BYTES: usize = 4 << 20;
+
+/// The result of analysing one corpus.
+#[derive(Debug, Clone, Serialize)]
+pub struct CorpusResult {
+    /// The metrics.
+    #[serde(flatten)]
+    pub summary: Summary,
+    /// Malformed records skipped with `--skip-bad`.
+    pub skipped: u64,
+    /// Where the first skipped records were.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub skipped_at: Vec<String>,
+}
+
+/// Analyse documents already in memory (library use).
+pub fn accumulate<I: IntoParallelIterator<Item = String>>(texts: I, groups: Groups) -> Accumulator {
+    let syl = Syllables::global();
+    texts
+        .into_par_iter()
+        .fold(Accumulator::default, |mut acc, text| {
+            acc.add(&Doc::new(text), groups, syl);
+            acc
+        })
+        .reduce(Accumulator::default, |mut a, b| {
+            a.merge(b);
+            a
+        })
+}
+
+fn progress_bar(total: u64, name: &str, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(total);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {bytes}/{total_bytes} {msg} ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(name.to_string());
+    pb
+}
+
+/// Read and analyse one corpus, streaming in chunks.
+pub fn analyze_spec(
+    spec: &CorpusSpec,
+    opts: &ReadOptions,
+    groups: Groups,
+    quiet: bool,
+) -> Result<CorpusResult> {
+    let counter = Arc::new(AtomicU64::new(0));
+    let pb = progress_bar(corpus::total_bytes(spec), &spec.name, quiet);
+    let mut total = Accumulator::default();
+    let mut chunk: Vec<String> = Vec::with_capacity(CHUNK_ITEMS);
+    let mut chunk_bytes = 0usize;
+    let flush = |chunk: &mut Vec<String>, total: &mut Accumulator| {
+        let acc = accumulate(std::mem::take(chunk), groups);
+        total.merge(acc);
+        pb.set_position(counter.load(Ordering::Relaxed));
+        pb.set_message(format!("{} items", total.items));
+    };
+    let report: ReadReport =
+        corpus::read_spec(spec, opts, Some(counter.clone()), &mut |item: Item| {
+            chunk_bytes += item.text.len();
+            chunk.push(item.text);
+            if chunk.len() >= CHUNK_ITEMS || chunk_bytes >= CHUNK_BYTES {
+                flush(&mut chunk, &mut total);
+                chunk_bytes = 0;
+            }
+            Ok(())
+        })?;
+    flush(&mut chunk, &mut total);
+    pb.finish_and_clear();
+    if total.items == 0 {
+        let loc = Location::file(&spec.paths[0]).with_field(spec.field.as_deref());
+        let why = if report.skipped > 0 {
+            format!(
+                "no items: all {} records were malformed and skipped",
+                report.skipped
+            )
+        } else {
+            "no items: the corpus is empty (or the field selects nothing)".to_string()
+        };
+        return Err(Error::input(loc, why));
+    }
+    if report.skipped > 0 && !quiet {
+        eprintln!(
+            "corplex: {}: skipped {} malformed record(s); first at {}",
+            spec.name,
+            report.skipped,
+            report.skipped_at.first().map(String::as_str).unwrap_or("?")
+        );
+    }
+    Ok(CorpusResult {
+        summary: total.summary(&spec.name, groups),
+        skipped: report.skipped,
+        skipped_at: report.skipped_at,
+    })
+}

@@ -1,0 +1,185 @@
+//! `corplex bench`: throughput of `analyze` against the peer, both measured
+//! in the same run on the same corpora.
+//!
+//! The peer is textstat's whole-text Flesch–Kincaid grade, timed by
+//! `benches/textstat_peer.py` (run with the peers' Python environment) on
+//! the same items that corplex reads. corplex is timed end to end (reading,
+//! tokenizing, all readability/types/lengths metrics), best of `--repeat`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use clap::Args;
+use serde::Serialize;
+
+use crate::analyze::analyze_spec;
+use crate::corpus::{CorpusSpec, ReadOptions};
+use crate::error::{Error, Result};
+use crate::metrics::Groups;
+
+/// `corplex bench`
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Corpora to time (default: LIMA and Language-Table sim under --data).
+    #[arg(value_name = "SPEC")]
+    pub specs: Vec<String>,
+    /// Data root for the default corpora (else $CORPLEX_DATA, else corpora/data).
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Python with textstat installed (the peers' venv); without it, only corplex is timed.
+    #[arg(long, value_name = "PY")]
+    pub python: Option<PathBuf>,
+    /// The peers folder holding reference.py (its reader is reused so both tools see the same items).
+    #[arg(long, value_name = "DIR", default_value = "../shared/peers")]
+    pub peers: PathBuf,
+    /// Timed runs per tool; the best is kept.
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    /// Write the results as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// One corpus's timings.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    /// Corpus name.
+    pub corpus: String,
+    /// Words (textstat's count).
+    pub words: u64,
+    /// corplex seconds (best run).
+    pub corplex_s: f64,
+    /// corplex words per second.
+    pub corplex_words_per_s: f64,
+    /// corplex's grade.
+    pub corplex_kincaid: f64,
+    /// Peer seconds (best run).
+    pub textstat_s: Option<f64>,
+    /// Peer words per second.
+    pub textstat_words_per_s: Option<f64>,
+    /// Peer's grade on the same text.
+    pub textstat_kincaid: Option<f64>,
+    /// corplex words/s ÷ peer words/s.
+    pub ratio: Option<f64>,
+}
+
+/// The data root: flag, else `CORPLEX_DATA`, else `corpora/data`.
+pub fn data_root(flag: Option<&Path>) -> PathBuf {
+    flag.map(Path::to_path_buf)
+        .or_else(|| std::env::var_os("CORPLEX_DATA").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from("corpora/data"))
+}
+
+fn default_specs(root: &Path) -> Vec<String> {
+    let r = root.display();
+    vec![
+        format!("lima_all={r}/lima/lima.json#*"),
+        format!(
+            "lt_sim={r}/language_table/sim_instructions_block4.tsv,{r}/language_table/sim_instructions_block8.tsv,{r}/language_table/sim_instructions_nchoosek.tsv"
+        ),
+    ]
+}
+
+fn peer(py: &Path, peers: &Path, spec: &str, repeat: usize) -> Result<serde_json::Value> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/textstat_peer.py");
+    let out = Command::new(py)
+        .arg(&script)
+        .arg("--peers")
+        .arg(peers)
+        .arg("--repeat")
+        .arg(repeat.to_string())
+        .arg(spec)
+        .output()
+        .map_err(|e| Error::io(py, e))?;
+    if !out.status.success() {
+        return Err(Error::Other(format!(
+            "the peer script failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        )));
+    }
+    serde_json::from_slice(&out.stdout)
+        .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))
+}
+
+/// Run the benchmark and print a table.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let specs = if args.specs.is_empty() {
+        default_specs(&data_root(args.data.as_deref()))
+    } else {
+        args.specs.clone()
+    };
+    let opts = ReadOptions::default();
+    let mut rows = Vec::new();
+    for s in &specs {
+        let spec: CorpusSpec = s.parse()?;
+        let mut best = f64::INFINITY;
+        let mut summary = None;
+        for _ in 0..args.repeat.max(1) {
+            let t = Instant::now();
+            let r = analyze_spec(&spec, &opts, Groups::default(), true)?;
+            best = best.min(t.elapsed().as_secs_f64());
+            summary = Some(r.summary);
+        }
+        let summary = summary.expect("at least one run");
+        let words = summary.words.unwrap_or(0);
+        let mut row = BenchRow {
+            corpus: spec.name.clone(),
+            words,
+            corplex_s: best,
+            corplex_words_per_s: words as f64 / best,
+            corplex_kincaid: summary.kincaid.unwrap_or(0.0),
+            textstat_s: None,
+            textstat_words_per_s: None,
+            textstat_kincaid: None,
+            ratio: None,
+        };
+        if let Some(py) = &args.python {
+            let p = peer(py, &args.peers, s, args.repeat.max(1))?;
+            let secs = p["seconds"].as_f64().unwrap_or(f64::NAN);
+            let pw = p["words"].as_f64().unwrap_or(f64::NAN);
+            row.textstat_s = Some(secs);
+            row.textstat_words_per_s = Some(pw / secs);
+            row.textstat_kincaid = p["grade"].as_f64();
+            row.ratio = Some(row.corplex_words_per_s / (pw / secs));
+        }
+        rows.push(row);
+    }
+    println!("threads: {}", rayon::current_num_threads());
+    println!(
+        "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>9} {:>9}",
+        "corpus",
+        "words",
+        "corplex_s",
+        "corplex_w/s",
+        "textstat_w/s",
+        "ratio",
+        "fk_ours",
+        "fk_peer"
+    );
+    for r in &rows {
+        println!(
+            "{:<12} {:>10} {:>12.4} {:>14.0} {:>14} {:>8} {:>9.4} {:>9}",
+            r.corpus,
+            r.words,
+            r.corplex_s,
+            r.corplex_words_per_s,
+            r.textstat_words_per_s
+                .map(|v| format!("{v:.0}"))
+                .unwrap_or("-".into()),
+            r.ratio.map(|v| format!("{v:.1}x")).unwrap_or("-".into()),
+            r.corplex_kincaid,
+            r.textstat_kincaid
+                .map(|v| format!("{v:.4}"))
+                .unwrap_or("-".into()),
+        );
+    }
+    if let Some(out) = &args.out {
+        let s = serde_json::to_string_pretty(&rows).expect("serializable") + "\n";
+        crate::output::write_atomic(out, s.as_bytes())?;
+    }
+    Ok(())
+}

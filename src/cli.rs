@@ -1,0 +1,165 @@
+//! Every subcommand and flag, in one place.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::analyze::{analyze_spec, CorpusResult};
+use crate::corpus::{CorpusSpec, Format, ReadOptions, Role, StepsText};
+use crate::error::Result;
+use crate::metrics::Groups;
+use crate::output;
+
+/// corplex: linguistic complexity of text corpora.
+#[derive(Debug, Parser)]
+#[command(name = "corplex", version, about, propagate_version = true)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Measure corpora: Flesch–Kincaid grade, word types, sentence lengths.
+    Analyze(AnalyzeArgs),
+    /// Build the syllable table from the CMU Pronouncing Dictionary.
+    Syllables {
+        /// What to do with the table.
+        #[command(subcommand)]
+        action: SyllablesCmd,
+    },
+    /// Benchmark `analyze` against the peer (textstat) in the same run.
+    Bench(crate::bench::BenchArgs),
+}
+
+/// `corplex syllables ...`
+#[derive(Debug, Subcommand)]
+pub enum SyllablesCmd {
+    /// Derive `models/cmudict_syllables.tsv` from `cmudict.dict`.
+    Build {
+        /// The CMU dictionary (`cmudict.dict`).
+        #[arg(long)]
+        cmudict: PathBuf,
+        /// Where to write the table.
+        #[arg(long, default_value = "models/cmudict_syllables.tsv")]
+        out: PathBuf,
+    },
+}
+
+/// Reader options shared by commands that read corpora.
+#[derive(Debug, Clone, Args)]
+pub struct ReadArgs {
+    /// Format of every file, instead of detection by extension.
+    #[arg(long, value_name = "F")]
+    pub format: Option<String>,
+    /// LIMA turns to read.
+    #[arg(long, value_enum, default_value_t = Role::All)]
+    pub role: Role,
+    /// COST steps: `plain` strips `Step N.` and `(ACTION: … | TARGET: …)`.
+    #[arg(long, value_enum, default_value_t = StepsText::Plain)]
+    pub steps_text: StepsText,
+    /// Skip malformed records (reported with their location) instead of stopping.
+    #[arg(long)]
+    pub skip_bad: bool,
+    /// Longest line or record accepted, in bytes.
+    #[arg(long, default_value_t = 16 << 20, value_name = "N")]
+    pub max_record_bytes: usize,
+}
+
+impl ReadArgs {
+    /// The reader options these flags give.
+    pub fn options(&self) -> Result<ReadOptions> {
+        Ok(ReadOptions {
+            format: self
+                .format
+                .as_deref()
+                .map(str::parse::<Format>)
+                .transpose()?,
+            role: self.role,
+            steps_text: self.steps_text,
+            skip_bad: self.skip_bad,
+            max_record_bytes: self.max_record_bytes,
+        })
+    }
+}
+
+/// `corplex analyze`
+#[derive(Debug, Args)]
+pub struct AnalyzeArgs {
+    /// Corpora: `[NAME=]PATH[,PATH...][#FIELD]`.
+    #[arg(required = true, value_name = "SPEC")]
+    pub specs: Vec<String>,
+    /// Write metrics.csv, metrics.json and metrics.md into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Metric groups: readability, types, lengths (comma list; default all).
+    #[arg(long, default_value = "all", value_name = "LIST")]
+    pub metrics: String,
+    /// Print the JSON to stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Reader options.
+    #[command(flatten)]
+    pub read: ReadArgs,
+}
+
+/// Size the global thread pool (once per process).
+pub fn set_threads(n: Option<usize>) {
+    if let Some(n) = n {
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global();
+    }
+}
+
+/// Run `analyze` and return the per-corpus results.
+pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
+    let groups: Groups = args.metrics.parse()?;
+    let opts = args.read.options()?;
+    let specs: Vec<CorpusSpec> = args
+        .specs
+        .iter()
+        .map(|s| s.parse())
+        .collect::<Result<_>>()?;
+    specs
+        .iter()
+        .map(|s| analyze_spec(s, &opts, groups, args.quiet))
+        .collect()
+}
+
+/// Run a parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Analyze(args) => {
+            set_threads(args.threads);
+            let results = analyze(&args)?;
+            if let Some(dir) = &args.out {
+                output::write_all(dir, &results)?;
+            }
+            if args.json {
+                print!("{}", output::json(&results));
+            } else {
+                println!("{}", output::table(&results));
+            }
+            Ok(())
+        }
+        Command::Syllables {
+            action: SyllablesCmd::Build { cmudict, out },
+        } => {
+            let table = crate::text::syllables::build_table(&cmudict)?;
+            let n = table.lines().filter(|l| !l.starts_with('#')).count();
+            output::write_atomic(&out, table.as_bytes())?;
+            eprintln!("corplex: wrote {n} headwords to {}", out.display());
+            Ok(())
+        }
+        Command::Bench(args) => crate::bench::run(&args),
+    }
+}

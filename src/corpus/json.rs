@@ -1,0 +1,243 @@
+//! JSON Lines and JSON documents with a dotted field path
+//! ([`crate::corpus::fieldpath`]). A top-level JSON array is streamed
+//! element by element; any other document is read whole and the path is
+//! applied to it.
+
+use std::io::{BufRead, Read};
+use std::path::Path;
+
+use serde::de::{Deserializer, Error as _, SeqAccess, Visitor};
+use serde_json::Value;
+
+use crate::corpus::fieldpath::FieldPath;
+use crate::corpus::{
+    bad, check_binary, decode_line, emit, open_text, read_line_bounded, BytesRead, ReadOptions,
+    ReadReport, Sink,
+};
+use crate::error::{Error, Location, Result};
+
+/// Select the strings of one record, with a clear error for a missing key
+/// or an object given without a field.
+fn select(v: &Value, path: &FieldPath, loc: &Location) -> Result<Vec<String>> {
+    let mut out = Vec::new();
+    if path.is_empty() {
+        if let Value::Object(m) = v {
+            let keys: Vec<&str> = m.keys().map(String::as_str).collect();
+            return Err(Error::input(
+                loc.clone(),
+                format!(
+                    "the record is an object; name a field as PATH#FIELD (keys: {})",
+                    keys.join(", ")
+                ),
+            ));
+        }
+    }
+    path.select(v, &mut out)
+        .map_err(|m| Error::input(loc.clone(), m.message()))?;
+    Ok(out)
+}
+
+/// One JSON value per line.
+pub fn read_jsonl(
+    path: &Path,
+    field: Option<&str>,
+    opts: &ReadOptions,
+    counter: Option<BytesRead>,
+    report: &mut ReadReport,
+    sink: &mut Sink<'_>,
+) -> Result<()> {
+    let loc = Location::file(path).with_field(field);
+    let fp = FieldPath::parse(field);
+    let mut r = open_text(path, counter)?;
+    let mut buf = Vec::new();
+    let mut line = 0u64;
+    while let Some(fits) = read_line_bounded(&mut r, &mut buf, opts.max_record_bytes)
+        .map_err(|e| Error::io(path, e))?
+    {
+        line += 1;
+        let at = loc.at_line(line);
+        if !fits {
+            bad(
+                report,
+                opts,
+                Error::input(
+                    at,
+                    format!(
+                        "line is longer than the limit of {} bytes (--max-record-bytes)",
+                        opts.max_record_bytes
+                    ),
+                ),
+            )?;
+            continue;
+        }
+        check_binary(&buf, &loc, line)?;
+        let text = match decode_line(&buf, &loc, line) {
+            Ok(t) => t,
+            Err(e) => {
+                bad(report, opts, e)?;
+                continue;
+            }
+        };
+        if text.trim().is_empty() {
+            continue;
+        }
+        let v: Value = match serde_json::from_str(text) {
+            Ok(v) => v,
+            Err(e) => {
+                bad(
+                    report,
+                    opts,
+                    Error::input(
+                        at,
+                        format!(
+                            "malformed JSON at column {}: {}",
+                            e.column(),
+                            strip_position(&e)
+                        ),
+                    ),
+                )?;
+                continue;
+            }
+        };
+        match select(&v, &fp, &at) {
+            Ok(texts) => {
+                for t in texts {
+                    emit(sink, report, &t)?;
+                }
+            }
+            Err(e) => bad(report, opts, e)?,
+        }
+    }
+    Ok(())
+}
+
+/// serde_json's message without its " at line L column C" tail.
+fn strip_position(e: &serde_json::Error) -> String {
+    let s = e.to_string();
+    match s.rfind(" at line ") {
+        Some(p) => s[..p].to_string(),
+        None => s,
+    }
+}
+
+struct Elements<'a, 'b> {
+    each: &'a mut dyn FnMut(u64, Value) -> Result<()>,
+    stop: &'b mut Option<Error>,
+}
+
+impl<'de> Visitor<'de> for Elements<'_, '_> {
+    type Value = ();
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON array")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        let mut i = 0u64;
+        while let Some(v) = seq.next_element::<Value>()? {
+            i += 1;
+            if let Err(e) = (self.each)(i, v) {
+                *self.stop = Some(e);
+                return Err(A::Error::custom("stopped by the reader"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Stream the elements of a top-level JSON array to `each(record, value)`.
+pub fn stream_array<R: Read>(
+    reader: R,
+    loc: &Location,
+    each: &mut dyn FnMut(u64, Value) -> Result<()>,
+) -> Result<()> {
+    let mut stop = None;
+    let mut de = serde_json::Deserializer::from_reader(reader);
+    let res = de.deserialize_seq(Elements {
+        each,
+        stop: &mut stop,
+    });
+    if let Some(e) = stop {
+        return Err(e);
+    }
+    res.and_then(|_| de.end()).map_err(|e| {
+        Error::input(
+            loc.at_line(e.line() as u64),
+            format!(
+                "malformed JSON at column {}: {}",
+                e.column(),
+                strip_position(&e)
+            ),
+        )
+    })
+}
+
+/// The first non-whitespace byte of a buffered reader (after a BOM), not consumed.
+pub fn peek_start<R: BufRead>(r: &mut R, path: &Path) -> Result<Option<u8>> {
+    loop {
+        let buf = r.fill_buf().map_err(|e| Error::io(path, e))?;
+        if buf.is_empty() {
+            return Ok(None);
+        }
+        check_binary(&buf[..buf.len().min(8192)], &Location::file(path), 1)?;
+        if buf.starts_with(b"\xEF\xBB\xBF") {
+            r.consume(3);
+            continue;
+        }
+        match buf.iter().position(|b| !b.is_ascii_whitespace()) {
+            Some(i) => {
+                let b = buf[i];
+                r.consume(i);
+                return Ok(Some(b));
+            }
+            None => {
+                let n = buf.len();
+                r.consume(n);
+            }
+        }
+    }
+}
+
+/// A JSON document: an array is streamed, records selected by the path;
+/// anything else is parsed whole and the path applied to it.
+pub fn read_json(
+    path: &Path,
+    field: Option<&str>,
+    opts: &ReadOptions,
+    counter: Option<BytesRead>,
+    report: &mut ReadReport,
+    sink: &mut Sink<'_>,
+) -> Result<()> {
+    let loc = Location::file(path).with_field(field);
+    let fp = FieldPath::parse(field);
+    let mut r = open_text(path, counter)?;
+    match peek_start(&mut r, path)? {
+        None => Ok(()),
+        Some(b'[') => stream_array(r, &loc, &mut |i, v| {
+            let at = loc.at_record(i);
+            match select(&v, &fp, &at) {
+                Ok(texts) => {
+                    for t in texts {
+                        emit(sink, report, &t)?;
+                    }
+                    Ok(())
+                }
+                Err(e) => bad(report, opts, e),
+            }
+        }),
+        Some(_) => {
+            let v: Value = serde_json::from_reader(r).map_err(|e| {
+                Error::input(
+                    loc.at_line(e.line() as u64),
+                    format!(
+                        "malformed JSON at column {}: {}",
+                        e.column(),
+                        strip_position(&e)
+                    ),
+                )
+            })?;
+            for t in select(&v, &fp, &loc)? {
+                emit(sink, report, &t)?;
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,172 @@
+//! Tables: CSV and TSV (header row) and Apache Parquet, read with polars.
+//! FIELD names the column (or gives its 0-based index); without it, a
+//! column named `text`, `instruction` or `sentence`, else the last one.
+//! CSV follows RFC 4180 quoting; TSV has none (quotes are text). Parquet
+//! files are read in row slices, so memory stays bounded.
+
+use std::io::Read;
+use std::path::Path;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+use polars::prelude::*;
+
+use crate::corpus::{check_binary, emit, open_file, BytesRead, ReadOptions, ReadReport, Sink};
+use crate::error::{Error, Location, Result};
+
+/// Rows per Parquet slice.
+const PARQUET_SLICE: usize = 65_536;
+
+fn pick_column(names: &[String], field: Option<&str>, loc: &Location) -> Result<String> {
+    if let Some(f) = field {
+        if names.iter().any(|n| n == f) {
+            return Ok(f.to_string());
+        }
+        if let Ok(i) = f.parse::<usize>() {
+            if let Some(n) = names.get(i) {
+                return Ok(n.clone());
+            }
+        }
+        return Err(Error::input(
+            loc.clone(),
+            format!("no column `{f}` (columns: {})", names.join(", ")),
+        ));
+    }
+    for c in ["text", "instruction", "sentence"] {
+        if names.iter().any(|n| n == c) {
+            return Ok(c.to_string());
+        }
+    }
+    names
+        .last()
+        .cloned()
+        .ok_or_else(|| Error::input(loc.clone(), "the table has no columns"))
+}
+
+fn polars_err(loc: &Location, e: PolarsError) -> Error {
+    Error::input(loc.clone(), format!("cannot read the table: {e}"))
+}
+
+fn emit_column(
+    df: &DataFrame,
+    col: &str,
+    loc: &Location,
+    first_record: u64,
+    opts: &ReadOptions,
+    report: &mut ReadReport,
+    sink: &mut Sink<'_>,
+) -> Result<()> {
+    let s = df.column(col).map_err(|e| polars_err(loc, e))?;
+    let s = s.cast(&DataType::String).map_err(|e| polars_err(loc, e))?;
+    let ca = s.str().map_err(|e| polars_err(loc, e))?;
+    for (i, v) in ca.iter().enumerate() {
+        match v {
+            Some(t) => emit(sink, report, t)?,
+            None => {
+                // a null cell is no item; with --skip-bad it is reported
+                if opts.skip_bad {
+                    report.skip(&Error::input(
+                        loc.at_record(first_record + i as u64),
+                        "empty (null) cell",
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// CSV (`sep = b','`) or TSV (`sep = b'\t'`) with a header row.
+pub fn read_delimited(
+    path: &Path,
+    field: Option<&str>,
+    sep: u8,
+    opts: &ReadOptions,
+    counter: Option<BytesRead>,
+    report: &mut ReadReport,
+    sink: &mut Sink<'_>,
+) -> Result<()> {
+    let loc = Location::file(path).with_field(field);
+    let mut head = Vec::with_capacity(8192);
+    open_file(path)?
+        .take(8192)
+        .read_to_end(&mut head)
+        .map_err(|e| Error::io(path, e))?;
+    check_binary(&head, &Location::file(path), 1)?;
+    if head.is_empty() {
+        return Ok(());
+    }
+    let options = |n_rows: Option<usize>| {
+        CsvReadOptions::default()
+            .with_has_header(true)
+            .with_infer_schema_length(Some(0))
+            .with_n_rows(n_rows)
+            .with_n_threads(Some(1))
+            .map_parse_options(|p| {
+                // TSV has no quoting (IANA text/tab-separated-values): quotes are text
+                let quote = if sep == b'\t' { None } else { Some(b'"') };
+                p.with_separator(sep)
+                    .with_quote_char(quote)
+                    .with_truncate_ragged_lines(true)
+            })
+    };
+    let schema_df = options(Some(0))
+        .try_into_reader_with_file_path(Some(path.to_path_buf()))
+        .and_then(|r| r.finish())
+        .map_err(|e| polars_err(&loc, e))?;
+    let names: Vec<String> = schema_df
+        .get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let col = pick_column(&names, field, &loc)?;
+    let loc = loc.with_field(Some(&col));
+    let df = options(None)
+        .with_columns(Some(Arc::from([PlSmallStr::from(col.as_str())])))
+        .try_into_reader_with_file_path(Some(path.to_path_buf()))
+        .and_then(|r| r.finish())
+        .map_err(|e| polars_err(&loc, e))?;
+    if let Some(c) = &counter {
+        c.fetch_add(
+            std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
+            Ordering::Relaxed,
+        );
+    }
+    emit_column(&df, &col, &loc, 1, opts, report, sink)
+}
+
+/// An Apache Parquet file, one column, read in slices of rows.
+pub fn read_parquet(
+    path: &Path,
+    field: Option<&str>,
+    opts: &ReadOptions,
+    counter: Option<BytesRead>,
+    report: &mut ReadReport,
+    sink: &mut Sink<'_>,
+) -> Result<()> {
+    let loc = Location::file(path).with_field(field);
+    let open =
+        || -> Result<ParquetReader<std::fs::File>> { Ok(ParquetReader::new(open_file(path)?)) };
+    let mut r = open()?;
+    let schema = r.schema().map_err(|e| polars_err(&loc, e))?;
+    let names: Vec<String> = schema.iter_names().map(|s| s.to_string()).collect();
+    let col = pick_column(&names, field, &loc)?;
+    let loc = loc.with_field(Some(&col));
+    let rows = r.num_rows().map_err(|e| polars_err(&loc, e))?;
+    let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let mut start = 0usize;
+    while start < rows {
+        let len = PARQUET_SLICE.min(rows - start);
+        let df = open()?
+            .with_columns(Some(vec![col.clone()]))
+            .with_slice(Some((start, len)))
+            .finish()
+            .map_err(|e| polars_err(&loc, e))?;
+        emit_column(&df, &col, &loc, start as u64 + 1, opts, report, sink)?;
+        if let Some(c) = &counter {
+            c.fetch_add(size * len as u64 / rows.max(1) as u64, Ordering::Relaxed);
+        }
+        start += len;
+    }
+    Ok(())
+}

@@ -1,0 +1,108 @@
+//! The document type that flows through every stage.
+//!
+//! A [`Doc`] holds one corpus item's text, its tokens (byte spans with the
+//! whitespace that follows each), its sentence bounds and, once the syntax
+//! stages have run, tags and heads. Metrics read a `Doc`; they never
+//! tokenize again.
+
+use crate::text::{sentences, tokenize};
+
+/// What a token is made of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TokenKind {
+    /// Contains a letter (words, clitics like `n't`, abbreviations like `Dr.`).
+    Word,
+    /// Digits with their separators (`3.5`, `1,000`).
+    Number,
+    /// Only Unicode punctuation (`.`, `...`, `"`, `-`).
+    Punct,
+    /// Symbols and anything else (`$`, `+`, `|`).
+    Symbol,
+    /// Emoji and pictographs (ZWJ sequences stay whole).
+    Emoji,
+    /// A web address or e-mail address.
+    Url,
+}
+
+/// The whitespace that follows a token.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Gap {
+    /// The next token follows at once (or the text ends).
+    None,
+    /// Spaces or tabs.
+    Space,
+    /// One line break.
+    Newline,
+    /// A blank line (two or more line breaks).
+    Paragraph,
+}
+
+/// One token: a byte span of [`Doc::text`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Token {
+    /// Byte offset of the first byte.
+    pub start: u32,
+    /// Byte offset one past the last byte.
+    pub end: u32,
+    /// What the token is made of.
+    pub kind: TokenKind,
+    /// The whitespace after it.
+    pub gap: Gap,
+}
+
+impl Token {
+    /// Punctuation tokens are left out of word counts and types.
+    pub fn is_punct(&self) -> bool {
+        self.kind == TokenKind::Punct
+    }
+}
+
+/// A tokenized, sentence-split item.
+#[derive(Debug, Clone, Default)]
+pub struct Doc {
+    /// The item's text (trimmed).
+    pub text: String,
+    /// Tokens in text order; together with whitespace they cover the text.
+    pub tokens: Vec<Token>,
+    /// Sentence bounds as token index ranges `[start, end)`, in order.
+    pub sents: Vec<(u32, u32)>,
+}
+
+impl Doc {
+    /// Tokenize and sentence-split `text`.
+    pub fn new(text: impl Into<String>) -> Doc {
+        let text = text.into();
+        let tokens = tokenize::tokenize(&text);
+        let sents = sentences::split(&text, &tokens);
+        Doc {
+            text,
+            tokens,
+            sents,
+        }
+    }
+
+    /// The text of token `i`.
+    #[inline]
+    pub fn token_text(&self, i: usize) -> &str {
+        let t = &self.tokens[i];
+        &self.text[t.start as usize..t.end as usize]
+    }
+
+    /// The whitespace-delimited chunks of the text, as byte spans: runs of
+    /// tokens with no whitespace between them (what `str.split()` yields).
+    pub fn ws_chunks(&self) -> impl Iterator<Item = &str> + '_ {
+        let mut i = 0;
+        std::iter::from_fn(move || {
+            if i >= self.tokens.len() {
+                return None;
+            }
+            let start = self.tokens[i].start as usize;
+            while self.tokens[i].gap == Gap::None && i + 1 < self.tokens.len() {
+                i += 1;
+            }
+            let end = self.tokens[i].end as usize;
+            i += 1;
+            Some(&self.text[start..end])
+        })
+    }
+}

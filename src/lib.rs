@@ -1,0 +1,22 @@
+//! corplex: how linguistically complex is a text corpus?
+//!
+//! The analysis path, stage by stage:
+//! [`corpus`] (readers: spec → items) → [`text`] (tokens, sentences,
+//! syllables) → [`doc::Doc`] → [`metrics`] (mergeable accumulators) →
+//! [`output`] (table, CSV, JSON, Markdown). [`analyze`] composes them;
+//! [`cli`] holds every command-line flag and the binary is a thin wrapper.
+
+#![warn(missing_docs)]
+
+pub mod analyze;
+pub mod bench;
+pub mod cli;
+pub mod corpus;
+pub mod doc;
+pub mod error;
+pub mod metrics;
+pub mod output;
+pub mod text;
+
+pub use doc::Doc;
+pub use error::{Error, Result};

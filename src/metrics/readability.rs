@@ -1,0 +1,186 @@
+//! Flesch–Kincaid grade with textstat's counting conventions.
+//!
+//! The peer is textstat 0.7 (`flesch_kincaid_grade` over the whole corpus
+//! joined by newlines, each item given a final `.` when it lacks `.`, `!`
+//! or `?`). Its conventions, reproduced here on the [`Doc`]:
+//! - **words**: whitespace chunks with punctuation removed, apostrophes kept
+//!   only before `t s d ve ll re`; a chunk that becomes empty is no word;
+//! - **syllables**: CMU dictionary of the lowercased word, else hyphenation;
+//! - **sentences**: the pieces matched by `\b[^.!?]+[.!?]*`, less those with
+//!   two words or fewer, at least one for the corpus.
+//!
+//! grade = 0.39 · words/sentences + 11.8 · syllables/words − 15.59
+
+use serde::Serialize;
+
+use crate::doc::Doc;
+use crate::text::chars::{is_space, is_word_char};
+use crate::text::syllables::Syllables;
+
+/// Additive readability counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counts {
+    /// Pieces matched by textstat's sentence pattern.
+    pub pieces: u64,
+    /// Pieces with at most two words (textstat ignores them).
+    pub short_pieces: u64,
+    /// Words.
+    pub words: u64,
+    /// Syllables.
+    pub syllables: u64,
+}
+
+/// textstat's `'(?=[tsd]|ve|ll|re)`: an apostrophe kept in a word.
+#[inline]
+fn contraction_apostrophe(rest: &str) -> bool {
+    let b = rest.as_bytes();
+    match b.first() {
+        Some(b't' | b's' | b'd') => true,
+        Some(b'v') => b.get(1) == Some(&b'e'),
+        Some(b'l') => b.get(1) == Some(&b'l'),
+        Some(b'r') => b.get(1) == Some(&b'e'),
+        _ => false,
+    }
+}
+
+#[inline]
+fn is_ts_terminal(c: char) -> bool {
+    matches!(c, '.' | '!' | '?')
+}
+
+impl Counts {
+    /// Add one document.
+    pub fn add(&mut self, doc: &Doc, syl: &Syllables) {
+        let mut word = String::new();
+        for chunk in doc.ws_chunks() {
+            word.clear();
+            for (i, c) in chunk.char_indices() {
+                if is_word_char(c) || (c == '\'' && contraction_apostrophe(&chunk[i + 1..])) {
+                    word.extend(c.to_lowercase());
+                }
+            }
+            if !word.is_empty() {
+                self.words += 1;
+                self.syllables += syl.count(&word) as u64;
+            }
+        }
+        self.add_pieces(&doc.text);
+    }
+
+    /// Count textstat's sentence pieces of one item (with the final `.`
+    /// added when the item lacks terminal punctuation).
+    fn add_pieces(&mut self, text: &str) {
+        let needs_stop = !text.ends_with(is_ts_terminal);
+        let mut in_piece = false;
+        let mut in_terminals = false;
+        let mut piece_words = 0u32;
+        let mut chunk_word = false;
+        let tail = if needs_stop { "." } else { "" };
+        fn finish(piece_words: u32, chunk_word: bool, s: &mut Counts) {
+            s.pieces += 1;
+            if piece_words + chunk_word as u32 <= 2 {
+                s.short_pieces += 1;
+            }
+        }
+        for (part, base) in [(text, text), (tail, tail)] {
+            for (i, c) in part.char_indices() {
+                if in_piece && in_terminals && !is_ts_terminal(c) {
+                    finish(piece_words, chunk_word, self);
+                    in_piece = false;
+                }
+                if !in_piece {
+                    if !is_word_char(c) {
+                        continue;
+                    }
+                    in_piece = true;
+                    in_terminals = false;
+                    piece_words = 0;
+                    chunk_word = false;
+                }
+                if is_ts_terminal(c) {
+                    in_terminals = true;
+                } else if is_space(c) {
+                    piece_words += chunk_word as u32;
+                    chunk_word = false;
+                } else if is_word_char(c) || (c == '\'' && contraction_apostrophe(&base[i + 1..])) {
+                    chunk_word = true;
+                }
+            }
+        }
+        if in_piece {
+            finish(piece_words, chunk_word, self);
+        }
+    }
+
+    /// Merge counts.
+    pub fn merge(&mut self, o: &Counts) {
+        self.pieces += o.pieces;
+        self.short_pieces += o.short_pieces;
+        self.words += o.words;
+        self.syllables += o.syllables;
+    }
+
+    /// Sentences as textstat counts them (at least 1 once there is text).
+    pub fn sentences(&self) -> u64 {
+        if self.pieces == 0 && self.words == 0 {
+            return 0;
+        }
+        (self.pieces - self.short_pieces).max(1)
+    }
+
+    /// The Flesch–Kincaid grade (0 when there are no words).
+    pub fn kincaid(&self) -> f64 {
+        let (w, s, y) = (
+            self.words as f64,
+            self.sentences() as f64,
+            self.syllables as f64,
+        );
+        if w == 0.0 || s == 0.0 || y == 0.0 {
+            return 0.0;
+        }
+        0.39 * (w / s) + 11.8 * (y / w) - 15.59
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn counts(items: &[&str]) -> Counts {
+        let mut c = Counts::default();
+        for it in items {
+            c.add(&Doc::new(*it), Syllables::global());
+        }
+        c
+    }
+
+    #[test]
+    fn textstat_conventions() {
+        // "pick up the can" gets a final '.', one piece of 4 words
+        let c = counts(&["pick up the can"]);
+        assert_eq!((c.pieces, c.short_pieces, c.words), (1, 0, 4));
+        // pieces of <= 2 words are ignored: "Dr." and "Yes!" do not count
+        let c = counts(&["Dr. Smith went home. Yes!"]);
+        assert_eq!((c.pieces, c.short_pieces, c.sentences()), (3, 2, 1));
+        // decimals split pieces the way the regex does: "It costs 3." + "5 dollars today."
+        let c = counts(&["It costs 3.5 dollars today."]);
+        assert_eq!((c.pieces, c.short_pieces), (2, 0));
+        // contractions keep their apostrophe, other quotes go; hyphens join
+        let c = counts(&["'Don't' stop the well-known band's 'song'"]);
+        assert_eq!(c.words, 6);
+        // chunks that are only punctuation are no words
+        assert_eq!(counts(&["a - b -- c ."]).words, 3);
+    }
+
+    #[test]
+    fn grade_formula() {
+        let c = Counts {
+            pieces: 2,
+            short_pieces: 0,
+            words: 10,
+            syllables: 15,
+        };
+        assert!((c.kincaid() - (0.39 * 5.0 + 11.8 * 1.5 - 15.59)).abs() < 1e-12);
+        assert_eq!(Counts::default().kincaid(), 0.0);
+    }
+}

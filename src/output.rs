@@ -1,0 +1,108 @@
+//! Output: the aligned terminal table and `metrics.{csv,json,md}`, each
+//! written atomically (temporary file, then rename).
+
+use std::io::Write;
+use std::path::Path;
+
+use comfy_table::{presets, CellAlignment, Table};
+
+use crate::analyze::CorpusResult;
+use crate::error::{Error, Result};
+use crate::metrics::Summary;
+
+/// Write `bytes` to `path` atomically: a temporary file in the same folder,
+/// flushed and synced, then renamed over the target.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| Error::io(dir, e))?;
+    tmp.write_all(bytes).map_err(|e| Error::io(path, e))?;
+    tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
+    tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
+    Ok(())
+}
+
+/// The aligned table printed on the terminal.
+pub fn table(results: &[CorpusResult]) -> String {
+    let mut t = Table::new();
+    t.load_preset(presets::NOTHING);
+    t.set_header(Summary::COLUMNS.to_vec());
+    for r in results {
+        t.add_row(r.summary.row());
+    }
+    for i in 1..Summary::COLUMNS.len() {
+        if let Some(c) = t.column_mut(i) {
+            c.set_cell_alignment(CellAlignment::Right);
+        }
+    }
+    t.to_string()
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// `metrics.csv`: the fixed columns, full precision.
+pub fn csv(results: &[CorpusResult]) -> String {
+    let mut out = Summary::COLUMNS.join(",");
+    out.push('\n');
+    for r in results {
+        let s = &r.summary;
+        let u = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
+        let f = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+        let row = [
+            csv_field(&s.corpus),
+            s.items.to_string(),
+            u(s.sentences),
+            u(s.words),
+            u(s.syllables),
+            f(s.kincaid),
+            u(s.types),
+            u(s.types_raw),
+            f(s.words_per_sentence),
+        ];
+        out.push_str(&row.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+/// `metrics.json`: every field of every corpus.
+pub fn json(results: &[CorpusResult]) -> String {
+    let v = serde_json::json!({
+        "tool": "corplex",
+        "version": env!("CARGO_PKG_VERSION"),
+        "corpora": results,
+    });
+    let mut s = serde_json::to_string_pretty(&v).expect("serializable");
+    s.push('\n');
+    s
+}
+
+/// `metrics.md`: a Markdown table.
+pub fn markdown(results: &[CorpusResult]) -> String {
+    let mut out = format!("| {} |\n", Summary::COLUMNS.join(" | "));
+    out.push_str(&format!("|{}\n", "---|".repeat(Summary::COLUMNS.len())));
+    for r in results {
+        out.push_str(&format!(
+            "| {} |\n",
+            r.summary.row().join(" | ").replace("| |", "| – |")
+        ));
+    }
+    out
+}
+
+/// Write the three files into `dir`.
+pub fn write_all(dir: &Path, results: &[CorpusResult]) -> Result<()> {
+    write_atomic(&dir.join("metrics.csv"), csv(results).as_bytes())?;
+    write_atomic(&dir.join("metrics.json"), json(results).as_bytes())?;
+    write_atomic(&dir.join("metrics.md"), markdown(results).as_bytes())?;
+    Ok(())
+}

@@ -1,0 +1,346 @@
+//! Word tokenizer: whitespace chunks, then Unicode word bounds (UAX #29),
+//! then English rules.
+//!
+//! Rules on top of UAX #29, close to spaCy's English tokenizer:
+//! - web and e-mail addresses stay one token (trailing punctuation split off);
+//! - clitics split: `don't` → `do n't`, `can't` → `ca n't`, `it's` → `it 's`,
+//!   `we're` → `we 're` (also with `’`);
+//! - abbreviations keep their period: `Dr.`, `e.g.`, `U.S.`, single initials;
+//! - runs of the same punctuation stay together: `...`, `--`, `?!`;
+//! - hyphens are tokens of their own (`well - known`); numbers like `3.5`
+//!   and `1,000` stay whole; emoji sequences (ZWJ, modifiers) stay whole.
+
+use unicode_segmentation::UnicodeSegmentation;
+
+use crate::doc::{Gap, Token, TokenKind};
+use crate::text::chars::{is_pictograph, is_punct_char, is_space};
+
+/// Abbreviations that keep their trailing period (lowercase, without it).
+const ABBREVIATIONS: &[&str] = &[
+    "mr", "mrs", "ms", "dr", "prof", "sr", "jr", "st", "mt", "vs", "etc", "inc", "ltd", "corp",
+    "dept", "univ", "approx", "fig", "figs", "eq", "eqs", "vol", "vols", "pp", "eds", "capt", "lt",
+    "sgt", "jan", "feb", "apr", "jun", "jul", "aug", "sep", "sept", "oct", "nov", "dec", "ave",
+    "blvd", "cf", "viz", "resp", "e.g", "i.e", "a.m", "p.m",
+];
+
+/// Clitic endings split off a word (lowercase, after the apostrophe).
+const CLITICS: &[&str] = &["s", "re", "ve", "ll", "d", "m"];
+
+/// Tokenize `text` into byte spans. Every non-whitespace character belongs
+/// to exactly one token.
+pub fn tokenize(text: &str) -> Vec<Token> {
+    let mut out: Vec<Token> = Vec::with_capacity(text.len() / 4 + 1);
+    let mut pos = 0usize;
+    let bytes_len = text.len();
+    while pos < bytes_len {
+        // skip whitespace, recording the gap on the previous token
+        let ws_start = pos;
+        let mut newlines = 0;
+        for c in text[pos..].chars() {
+            if !is_space(c) {
+                break;
+            }
+            if c == '\n' || c == '\u{2028}' || c == '\u{2029}' || c == '\u{85}' {
+                newlines += 1;
+            }
+            pos += c.len_utf8();
+        }
+        if pos > ws_start {
+            if let Some(last) = out.last_mut() {
+                last.gap = match newlines {
+                    0 => Gap::Space,
+                    1 => Gap::Newline,
+                    _ => Gap::Paragraph,
+                };
+            }
+        }
+        if pos >= bytes_len {
+            break;
+        }
+        let chunk_start = pos;
+        let mut chunk_end = pos;
+        for c in text[pos..].chars() {
+            if is_space(c) {
+                break;
+            }
+            chunk_end += c.len_utf8();
+        }
+        tokenize_chunk(text, chunk_start, chunk_end, &mut out);
+        pos = chunk_end;
+    }
+    out
+}
+
+fn push(out: &mut Vec<Token>, start: usize, end: usize, kind: TokenKind) {
+    if let Some(last) = out.last_mut() {
+        if last.end as usize == start {
+            last.gap = Gap::None;
+        }
+    }
+    out.push(Token {
+        start: start as u32,
+        end: end as u32,
+        kind,
+        gap: Gap::None,
+    });
+}
+
+/// Start of a URL or e-mail address in a chunk, if any.
+fn find_url(chunk: &str) -> Option<usize> {
+    let lower = chunk.to_ascii_lowercase();
+    for pat in ["https://", "http://", "ftp://", "www."] {
+        if let Some(p) = lower.find(pat) {
+            // "www." must start the address, not sit inside a word
+            if pat != "www." || p == 0 || !chunk[..p].ends_with(|c: char| c.is_alphanumeric()) {
+                return Some(p);
+            }
+        }
+    }
+    None
+}
+
+fn is_email(chunk: &str) -> bool {
+    let Some(at) = chunk.find('@') else {
+        return false;
+    };
+    let (user, domain) = (&chunk[..at], &chunk[at + 1..]);
+    !user.is_empty()
+        && user
+            .chars()
+            .all(|c| c.is_alphanumeric() || "._%+-".contains(c))
+        && domain.contains('.')
+        && !domain.ends_with('.')
+        && domain
+            .chars()
+            .all(|c| c.is_alphanumeric() || ".-".contains(c))
+}
+
+fn tokenize_chunk(text: &str, start: usize, end: usize, out: &mut Vec<Token>) {
+    let chunk = &text[start..end];
+    if let Some(p) = find_url(chunk) {
+        let url_start = start + p;
+        let mut url_end = end;
+        let opens = chunk[p..].matches('(').count();
+        let mut closes = chunk[p..].matches(')').count();
+        while url_end > url_start {
+            let c = text[url_start..url_end].chars().next_back().unwrap();
+            let strip = matches!(
+                c,
+                '.' | ',' | ';' | ':' | '!' | '?' | '"' | '\'' | ']' | '}' | '>'
+            ) || (c == ')' && closes > opens);
+            if !strip {
+                break;
+            }
+            if c == ')' {
+                closes -= 1;
+            }
+            url_end -= c.len_utf8();
+        }
+        if url_end > url_start {
+            words(text, start, url_start, out);
+            push(out, url_start, url_end, TokenKind::Url);
+            words(text, url_end, end, out);
+            return;
+        }
+    }
+    let trimmed = chunk.trim_end_matches(['.', ',', ';', ':', '!', '?', ')', '"', '\'']);
+    let lead = trimmed.len() - trimmed.trim_start_matches(['(', '"', '\'', '<']).len();
+    if is_email(&trimmed[lead..]) {
+        words(text, start, start + lead, out);
+        push(out, start + lead, start + trimmed.len(), TokenKind::Url);
+        words(text, start + trimmed.len(), end, out);
+        return;
+    }
+    words(text, start, end, out);
+}
+
+fn classify(s: &str) -> TokenKind {
+    let mut has_digit = false;
+    let mut all_punct = true;
+    let mut pict = false;
+    for c in s.chars() {
+        if c.is_alphabetic() {
+            return TokenKind::Word;
+        }
+        if c.is_numeric() {
+            has_digit = true;
+        }
+        if !is_punct_char(c) {
+            all_punct = false;
+        }
+        if is_pictograph(c) {
+            pict = true;
+        }
+    }
+    if has_digit {
+        TokenKind::Number
+    } else if all_punct {
+        TokenKind::Punct
+    } else if pict {
+        TokenKind::Emoji
+    } else {
+        TokenKind::Symbol
+    }
+}
+
+/// UAX #29 segments of `text[start..end]` (no whitespace inside), with the
+/// English rules applied.
+fn words(text: &str, start: usize, end: usize, out: &mut Vec<Token>) {
+    if start >= end {
+        return;
+    }
+    let segs: Vec<(usize, &str)> = text[start..end].split_word_bound_indices().collect();
+    let mut i = 0;
+    while i < segs.len() {
+        let (off, seg) = segs[i];
+        let s = start + off;
+        let mut e = s + seg.len();
+        let kind = classify(seg);
+        match kind {
+            TokenKind::Word => {
+                // abbreviation: keep the period that follows directly
+                if i + 1 < segs.len() && segs[i + 1].1 == "." && is_abbreviation(seg) {
+                    e += 1;
+                    i += 1;
+                    push(out, s, e, TokenKind::Word);
+                } else {
+                    split_clitic(text, s, e, out);
+                }
+            }
+            TokenKind::Punct => {
+                // runs: "...", "--", "?!", "!!!"
+                let first = seg.chars().next().unwrap();
+                while i + 1 < segs.len() {
+                    let next = segs[i + 1].1;
+                    let nc = next.chars().next().unwrap();
+                    let same_run = next.chars().count() == 1
+                        && seg.chars().count() == 1
+                        && (nc == first || (matches!(first, '!' | '?') && matches!(nc, '!' | '?')));
+                    if !same_run {
+                        break;
+                    }
+                    e += next.len();
+                    i += 1;
+                }
+                push(out, s, e, TokenKind::Punct);
+            }
+            _ => push(out, s, e, kind),
+        }
+        i += 1;
+    }
+}
+
+fn is_abbreviation(seg: &str) -> bool {
+    let lower = seg.to_lowercase();
+    if ABBREVIATIONS.contains(&lower.as_str()) {
+        return true;
+    }
+    let mut chars = seg.chars();
+    // single initials: "J." (uppercase letter only)
+    if let (Some(c), None) = (chars.next(), chars.next()) {
+        return c.is_uppercase();
+    }
+    // dotted letters: "U.S", "e.g", "a.m"
+    seg.contains('.')
+        && seg
+            .split('.')
+            .all(|p| p.chars().count() == 1 && p.chars().all(char::is_alphabetic))
+}
+
+/// Push a word segment, splitting an English clitic off its end.
+fn split_clitic(text: &str, s: usize, e: usize, out: &mut Vec<Token>) {
+    let w = &text[s..e];
+    if w.contains(['\'', '’']) {
+        let lower = w.to_lowercase();
+        if lower.len() == w.len() {
+            for apos in ["'", "’"] {
+                let nt = format!("n{apos}t");
+                if lower.ends_with(&nt) && lower.len() > nt.len() {
+                    let cut = e - nt.len();
+                    push(out, s, cut, TokenKind::Word);
+                    push(out, cut, e, TokenKind::Word);
+                    return;
+                }
+                if let Some(p) = lower.rfind(apos) {
+                    if p > 0 && CLITICS.contains(&&lower[p + apos.len()..]) {
+                        push(out, s, s + p, TokenKind::Word);
+                        push(out, s + p, e, TokenKind::Word);
+                        return;
+                    }
+                }
+            }
+        }
+    }
+    push(out, s, e, TokenKind::Word);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn toks(s: &str) -> Vec<String> {
+        tokenize(s)
+            .iter()
+            .map(|t| s[t.start as usize..t.end as usize].to_string())
+            .collect()
+    }
+
+    #[test]
+    fn english_rules() {
+        assert_eq!(toks("I don't know."), ["I", "do", "n't", "know", "."]);
+        assert_eq!(
+            toks("We can't, it's ok"),
+            ["We", "ca", "n't", ",", "it", "'s", "ok"]
+        );
+        assert_eq!(
+            toks("a well-known fact"),
+            ["a", "well", "-", "known", "fact"]
+        );
+        assert_eq!(
+            toks("Pi is 3.14, not 1,000."),
+            ["Pi", "is", "3.14", ",", "not", "1,000", "."]
+        );
+        assert_eq!(
+            toks("Dr. Smith, e.g. the U.S. team..."),
+            ["Dr.", "Smith", ",", "e.g.", "the", "U.S.", "team", "..."]
+        );
+        assert_eq!(
+            toks("see (https://example.com/a?b=1)."),
+            ["see", "(", "https://example.com/a?b=1", ")", "."]
+        );
+        assert_eq!(
+            toks("mail me@example.org!"),
+            ["mail", "me@example.org", "!"]
+        );
+        assert_eq!(toks("ok 👍🏽 👩‍💻"), ["ok", "👍🏽", "👩‍💻"]);
+        assert_eq!(toks("What?! No"), ["What", "?!", "No"]);
+        assert_eq!(toks("we’re here"), ["we", "’re", "here"]);
+    }
+
+    #[test]
+    fn gaps_and_cover() {
+        let s = "a b\nc\n\nd.";
+        let t = tokenize(s);
+        let gaps: Vec<Gap> = t.iter().map(|t| t.gap).collect();
+        assert_eq!(
+            gaps,
+            [
+                Gap::Space,
+                Gap::Newline,
+                Gap::Paragraph,
+                Gap::None,
+                Gap::None
+            ]
+        );
+        let kinds: Vec<TokenKind> = tokenize("a $ 5 .").iter().map(|t| t.kind).collect();
+        assert_eq!(
+            kinds,
+            [
+                TokenKind::Word,
+                TokenKind::Symbol,
+                TokenKind::Number,
+                TokenKind::Punct
+            ]
+        );
+    }
+}

@@ -15,9 +15,11 @@ use crate::metrics::{Accumulator, Groups, Summary};
 use crate::text::syllables::Syllables;
 
 /// Items per parallel chunk.
-const CHUNK_ITEMS: usize = 4096;
+const CHUNK_ITEMS: usize = 16384;
 /// Bytes of text per parallel chunk (whichever limit comes first).
 const CHUNK_BYTES: usize = 4 << 20;
+/// Chunks being analysed at once while the reader goes on.
+const MAX_IN_FLIGHT: usize = 4;
 
 /// The result of analysing one corpus.
 #[derive(Debug, Clone, Serialize)]
@@ -70,26 +72,49 @@ pub fn analyze_spec(
 ) -> Result<CorpusResult> {
     let counter = Arc::new(AtomicU64::new(0));
     let pb = progress_bar(corpus::total_bytes(spec), &spec.name, quiet);
+    // Chunks are analysed on the thread pool while the reader goes on; at most
+    // MAX_IN_FLIGHT chunks are held at once. Merging is exact and
+    // order-independent, so the result does not depend on scheduling.
+    let (tx, rx) = std::sync::mpsc::channel::<Accumulator>();
+    let mut in_flight = 0usize;
     let mut total = Accumulator::default();
     let mut chunk: Vec<String> = Vec::with_capacity(CHUNK_ITEMS);
     let mut chunk_bytes = 0usize;
-    let flush = |chunk: &mut Vec<String>, total: &mut Accumulator| {
-        let acc = accumulate(std::mem::take(chunk), groups);
-        total.merge(acc);
-        pb.set_position(counter.load(Ordering::Relaxed));
-        pb.set_message(format!("{} items", total.items));
+    let collect = |total: &mut Accumulator, in_flight: &mut usize, limit: usize| {
+        while *in_flight > limit {
+            total.merge(
+                rx.recv()
+                    .expect("analysis workers send one result per chunk"),
+            );
+            *in_flight -= 1;
+            pb.set_position(counter.load(Ordering::Relaxed));
+            pb.set_message(format!("{} items", total.items));
+        }
+    };
+    let submit = |chunk: &mut Vec<String>, total: &mut Accumulator, in_flight: &mut usize| {
+        let work = std::mem::replace(chunk, Vec::with_capacity(CHUNK_ITEMS));
+        let tx = tx.clone();
+        rayon::spawn(move || {
+            let _ = tx.send(accumulate(work, groups));
+        });
+        *in_flight += 1;
+        collect(total, in_flight, MAX_IN_FLIGHT);
     };
     let report: ReadReport =
         corpus::read_spec(spec, opts, Some(counter.clone()), &mut |item: Item| {
             chunk_bytes += item.text.len();
             chunk.push(item.text);
             if chunk.len() >= CHUNK_ITEMS || chunk_bytes >= CHUNK_BYTES {
-                flush(&mut chunk, &mut total);
+                submit(&mut chunk, &mut total, &mut in_flight);
                 chunk_bytes = 0;
             }
             Ok(())
-        })?;
-    flush(&mut chunk, &mut total);
+        })
+        .inspect_err(|_| collect(&mut total, &mut in_flight, 0))?;
+    if !chunk.is_empty() {
+        submit(&mut chunk, &mut total, &mut in_flight);
+    }
+    collect(&mut total, &mut in_flight, 0);
     pb.finish_and_clear();
     if total.items == 0 {
         let loc = Location::file(&spec.paths[0]).with_field(spec.field.as_deref());

@@ -87,22 +87,4 @@ impl Doc {
         let t = &self.tokens[i];
         &self.text[t.start as usize..t.end as usize]
     }
-
-    /// The whitespace-delimited chunks of the text, as byte spans: runs of
-    /// tokens with no whitespace between them (what `str.split()` yields).
-    pub fn ws_chunks(&self) -> impl Iterator<Item = &str> + '_ {
-        let mut i = 0;
-        std::iter::from_fn(move || {
-            if i >= self.tokens.len() {
-                return None;
-            }
-            let start = self.tokens[i].start as usize;
-            while self.tokens[i].gap == Gap::None && i + 1 < self.tokens.len() {
-                i += 1;
-            }
-            let end = self.tokens[i].end as usize;
-            i += 1;
-            Some(&self.text[start..end])
-        })
-    }
 }

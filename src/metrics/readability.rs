@@ -3,7 +3,7 @@
 //! The peer is textstat 0.7 (`flesch_kincaid_grade` over the whole corpus
 //! joined by newlines, each item given a final `.` when it lacks `.`, `!`
 //! or `?`). Its conventions, reproduced here on the [`Doc`]:
-//! - **words**: whitespace chunks with punctuation removed, apostrophes kept
+//! - **words**: whitespace-separated chunks of the text with punctuation removed, apostrophes kept
 //!   only before `t s d ve ll re`; a chunk that becomes empty is no word;
 //! - **syllables**: CMU dictionary of the lowercased word, else hyphenation;
 //! - **sentences**: the pieces matched by `\b[^.!?]+[.!?]*`, less those with
@@ -48,67 +48,92 @@ fn is_ts_terminal(c: char) -> bool {
     matches!(c, '.' | '!' | '?')
 }
 
-impl Counts {
-    /// Add one document.
-    pub fn add(&mut self, doc: &Doc, syl: &Syllables) {
-        let mut word = String::new();
-        for chunk in doc.ws_chunks() {
-            word.clear();
-            for (i, c) in chunk.char_indices() {
-                if is_word_char(c) || (c == '\'' && contraction_apostrophe(&chunk[i + 1..])) {
-                    word.extend(c.to_lowercase());
-                }
-            }
-            if !word.is_empty() {
-                self.words += 1;
-                self.syllables += syl.count(&word) as u64;
-            }
+/// State of the scan for `\b[^.!?]+[.!?]*` pieces.
+#[derive(Default)]
+struct PieceScan {
+    in_piece: bool,
+    in_terminals: bool,
+    piece_words: u32,
+    chunk_word: bool,
+}
+
+impl PieceScan {
+    #[inline]
+    fn finish(&mut self, s: &mut Counts) {
+        s.pieces += 1;
+        if self.piece_words + self.chunk_word as u32 <= 2 {
+            s.short_pieces += 1;
         }
-        self.add_pieces(&doc.text);
+        self.in_piece = false;
     }
 
-    /// Count textstat's sentence pieces of one item (with the final `.`
-    /// added when the item lacks terminal punctuation).
-    fn add_pieces(&mut self, text: &str) {
-        let needs_stop = !text.ends_with(is_ts_terminal);
-        let mut in_piece = false;
-        let mut in_terminals = false;
-        let mut piece_words = 0u32;
-        let mut chunk_word = false;
-        let tail = if needs_stop { "." } else { "" };
-        fn finish(piece_words: u32, chunk_word: bool, s: &mut Counts) {
-            s.pieces += 1;
-            if piece_words + chunk_word as u32 <= 2 {
-                s.short_pieces += 1;
-            }
+    #[inline]
+    fn step(&mut self, c: char, kept_apostrophe: bool, s: &mut Counts) {
+        if self.in_piece && self.in_terminals && !is_ts_terminal(c) {
+            self.finish(s);
         }
-        for (part, base) in [(text, text), (tail, tail)] {
-            for (i, c) in part.char_indices() {
-                if in_piece && in_terminals && !is_ts_terminal(c) {
-                    finish(piece_words, chunk_word, self);
-                    in_piece = false;
+        if !self.in_piece {
+            if !is_word_char(c) {
+                return;
+            }
+            *self = PieceScan {
+                in_piece: true,
+                ..Default::default()
+            };
+        }
+        if is_ts_terminal(c) {
+            self.in_terminals = true;
+        } else if is_space(c) {
+            self.piece_words += self.chunk_word as u32;
+            self.chunk_word = false;
+        } else if kept_apostrophe || is_word_char(c) {
+            self.chunk_word = true;
+        }
+    }
+}
+
+impl Counts {
+    /// Add one document: one pass over its text counts words, syllables and
+    /// sentence pieces together.
+    pub fn add(&mut self, doc: &Doc, syl: &Syllables) {
+        let text = doc.text.as_str();
+        let mut scan = PieceScan::default();
+        let mut word = String::with_capacity(32);
+        let flush_word = |word: &mut String, s: &mut Counts| {
+            if !word.is_empty() {
+                s.words += 1;
+                s.syllables += syl.count(word) as u64;
+                word.clear();
+            }
+        };
+        if text.is_ascii() {
+            let b = text.as_bytes();
+            for (i, &c) in b.iter().enumerate() {
+                let kept = c == b'\'' && contraction_apostrophe(&text[i + 1..]);
+                if c.is_ascii_alphanumeric() || c == b'_' || kept {
+                    word.push(c.to_ascii_lowercase() as char);
+                } else if is_space(c as char) {
+                    flush_word(&mut word, self);
                 }
-                if !in_piece {
-                    if !is_word_char(c) {
-                        continue;
-                    }
-                    in_piece = true;
-                    in_terminals = false;
-                    piece_words = 0;
-                    chunk_word = false;
-                }
-                if is_ts_terminal(c) {
-                    in_terminals = true;
+                scan.step(c as char, kept, self);
+            }
+        } else {
+            for (i, c) in text.char_indices() {
+                let kept = c == '\'' && contraction_apostrophe(&text[i + 1..]);
+                if is_word_char(c) || kept {
+                    word.extend(c.to_lowercase());
                 } else if is_space(c) {
-                    piece_words += chunk_word as u32;
-                    chunk_word = false;
-                } else if is_word_char(c) || (c == '\'' && contraction_apostrophe(&base[i + 1..])) {
-                    chunk_word = true;
+                    flush_word(&mut word, self);
                 }
+                scan.step(c, kept, self);
             }
         }
-        if in_piece {
-            finish(piece_words, chunk_word, self);
+        flush_word(&mut word, self);
+        if !text.ends_with(is_ts_terminal) {
+            scan.step('.', false, self);
+        }
+        if scan.in_piece {
+            scan.finish(self);
         }
     }
 

@@ -1,16 +1,17 @@
-//! Word types: distinct non-punctuation tokens, lowercased and raw case.
+//! Word types: distinct non-punctuation tokens, raw case and lowercased.
+//!
+//! Only raw-case types are collected per token; the lowercased types are the
+//! lowercased raw types, derived once at the end.
 
-use std::collections::HashSet;
+use rustc_hash::FxHashSet;
 
 use crate::doc::Doc;
 
-/// The sets of word types seen.
+/// The set of raw-case word types seen.
 #[derive(Debug, Clone, Default)]
 pub struct Types {
-    /// Lowercased types.
-    pub lower: HashSet<String>,
     /// Raw-case types.
-    pub raw: HashSet<String>,
+    pub raw: FxHashSet<String>,
 }
 
 impl Types {
@@ -24,22 +25,21 @@ impl Types {
             if !self.raw.contains(s) {
                 self.raw.insert(s.to_string());
             }
-            let lower = s.to_lowercase();
-            if !self.lower.contains(&lower) {
-                self.lower.insert(lower);
-            }
         }
     }
 
     /// Union with another set of types.
     pub fn merge(&mut self, o: Types) {
-        if self.lower.len() < o.lower.len() {
+        if self.raw.len() < o.raw.len() {
             let mine = std::mem::replace(self, o);
-            self.lower.extend(mine.lower);
             self.raw.extend(mine.raw);
         } else {
-            self.lower.extend(o.lower);
             self.raw.extend(o.raw);
         }
+    }
+
+    /// The lowercased types.
+    pub fn lower(&self) -> FxHashSet<String> {
+        self.raw.iter().map(|s| s.to_lowercase()).collect()
     }
 }

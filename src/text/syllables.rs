@@ -8,22 +8,78 @@
 //! patterns of the `hyphenation` crate: breaks at least two characters from
 //! either end, plus one.
 
-use std::collections::HashMap;
+use std::cell::RefCell;
 use std::io::BufRead;
 use std::path::Path;
 use std::sync::OnceLock;
 
 use hyphenation::{Hyphenator, Language, Load, Standard};
+use rustc_hash::FxHashMap;
 
 use crate::error::{Error, Location, Result};
+
+/// Most unknown words memoized per thread before the memo is cleared.
+const OOV_MEMO_MAX: usize = 200_000;
 
 /// The committed table (see `models/README.md`).
 const TABLE: &str = include_str!("../../models/cmudict_syllables.tsv");
 
 /// Syllable counter: dictionary lookup with a hyphenation fallback.
 pub struct Syllables {
-    dict: HashMap<&'static str, u8>,
+    dict: Dict,
     hyph: Standard,
+}
+
+/// The headword table, keyed by the word's bytes packed into an integer when
+/// it is short (most English words): one probe, no string comparison.
+#[derive(Default)]
+struct Dict {
+    short: FxHashMap<u64, u8>,
+    mid: FxHashMap<u128, u8>,
+    long: FxHashMap<&'static str, u8>,
+}
+
+impl Dict {
+    #[inline]
+    fn pack(w: &[u8]) -> u128 {
+        let mut k = [0u8; 16];
+        k[..w.len()].copy_from_slice(w);
+        u128::from_le_bytes(k)
+    }
+
+    fn insert(&mut self, w: &'static str, n: u8) {
+        match w.len() {
+            0..=8 => {
+                self.short
+                    .entry(Self::pack(w.as_bytes()) as u64)
+                    .or_insert(n);
+            }
+            9..=16 => {
+                self.mid.entry(Self::pack(w.as_bytes())).or_insert(n);
+            }
+            _ => {
+                self.long.entry(w).or_insert(n);
+            }
+        }
+    }
+
+    #[inline]
+    fn get(&self, w: &str) -> Option<u8> {
+        let b = w.as_bytes();
+        // words with a NUL byte would collide with shorter packed words
+        if b.len() <= 16 && b.contains(&0) {
+            return None;
+        }
+        match b.len() {
+            0..=8 => self.short.get(&(Self::pack(b) as u64)).copied(),
+            9..=16 => self.mid.get(&Self::pack(b)).copied(),
+            _ => self.long.get(w).copied(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.short.len() + self.mid.len() + self.long.len()
+    }
 }
 
 impl Syllables {
@@ -34,7 +90,7 @@ impl Syllables {
     }
 
     fn from_table(table: &'static str) -> Syllables {
-        let mut dict = HashMap::with_capacity(130_000);
+        let mut dict = Dict::default();
         for line in table.lines() {
             if line.starts_with('#') || line.is_empty() {
                 continue;
@@ -60,7 +116,7 @@ impl Syllables {
     /// The dictionary's count for a lowercase word, if it is a headword.
     #[inline]
     pub fn lookup(&self, lower: &str) -> Option<u32> {
-        self.dict.get(lower).map(|&n| n as u32)
+        self.dict.get(lower).map(|n| n as u32)
     }
 
     /// Syllables by hyphenation alone: break opportunities + 1.
@@ -68,13 +124,28 @@ impl Syllables {
         self.hyph.hyphenate(lower).breaks.len() as u32 + 1
     }
 
-    /// Syllables of a lowercase word: dictionary, else hyphenation.
+    /// Syllables of a lowercase word: dictionary, else hyphenation (memoized
+    /// per thread, since unknown words repeat).
     #[inline]
     pub fn count(&self, lower: &str) -> u32 {
-        match self.lookup(lower) {
-            Some(n) => n,
-            None => self.by_hyphenation(lower),
+        if let Some(n) = self.lookup(lower) {
+            return n;
         }
+        thread_local! {
+            static OOV: RefCell<FxHashMap<String, u32>> = RefCell::new(FxHashMap::default());
+        }
+        OOV.with(|memo| {
+            if let Some(&n) = memo.borrow().get(lower) {
+                return n;
+            }
+            let n = self.by_hyphenation(lower);
+            let mut memo = memo.borrow_mut();
+            if memo.len() >= OOV_MEMO_MAX {
+                memo.clear();
+            }
+            memo.insert(lower.to_string(), n);
+            n
+        })
     }
 }
 

@@ -85,18 +85,33 @@ fn push(out: &mut Vec<Token>, start: usize, end: usize, kind: TokenKind) {
     });
 }
 
-/// Start of a URL or e-mail address in a chunk, if any.
+/// Start of a URL in a chunk, if any (`scheme://` or `www.`).
 fn find_url(chunk: &str) -> Option<usize> {
-    let lower = chunk.to_ascii_lowercase();
-    for pat in ["https://", "http://", "ftp://", "www."] {
-        if let Some(p) = lower.find(pat) {
-            // "www." must start the address, not sit inside a word
-            if pat != "www." || p == 0 || !chunk[..p].ends_with(|c: char| c.is_alphanumeric()) {
-                return Some(p);
+    let b = chunk.as_bytes();
+    if b.len() < 5 {
+        return None;
+    }
+    // scheme://: letters right before "://"
+    let mut from = 0;
+    while let Some(p) = b[from..].iter().position(|&c| c == b':').map(|p| p + from) {
+        if b[p + 1..].starts_with(b"//") {
+            let start = b[..p]
+                .iter()
+                .rposition(|c| !c.is_ascii_alphabetic())
+                .map_or(0, |q| q + 1);
+            let scheme = &chunk[start..p];
+            if ["http", "https", "ftp"]
+                .iter()
+                .any(|s| s.eq_ignore_ascii_case(scheme))
+            {
+                return Some(start);
             }
         }
+        from = p + 1;
     }
-    None
+    // www. at the start of the address (not inside a word)
+    let p = b.windows(4).position(|w| w.eq_ignore_ascii_case(b"www."))?;
+    (p == 0 || !b[p - 1].is_ascii_alphanumeric()).then_some(p)
 }
 
 fn is_email(chunk: &str) -> bool {
@@ -117,6 +132,16 @@ fn is_email(chunk: &str) -> bool {
 
 fn tokenize_chunk(text: &str, start: usize, end: usize, out: &mut Vec<Token>) {
     let chunk = &text[start..end];
+    // fast path: a plain ASCII word or number is one token
+    if chunk.bytes().all(|b| b.is_ascii_alphanumeric()) {
+        let kind = if chunk.bytes().any(|b| b.is_ascii_alphabetic()) {
+            TokenKind::Word
+        } else {
+            TokenKind::Number
+        };
+        push(out, start, end, kind);
+        return;
+    }
     if let Some(p) = find_url(chunk) {
         let url_start = start + p;
         let mut url_end = end;
@@ -145,7 +170,7 @@ fn tokenize_chunk(text: &str, start: usize, end: usize, out: &mut Vec<Token>) {
     }
     let trimmed = chunk.trim_end_matches(['.', ',', ';', ':', '!', '?', ')', '"', '\'']);
     let lead = trimmed.len() - trimmed.trim_start_matches(['(', '"', '\'', '<']).len();
-    if is_email(&trimmed[lead..]) {
+    if chunk.as_bytes().contains(&b'@') && is_email(&trimmed[lead..]) {
         words(text, start, start + lead, out);
         push(out, start + lead, start + trimmed.len(), TokenKind::Url);
         words(text, start + trimmed.len(), end, out);

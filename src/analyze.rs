@@ -11,8 +11,43 @@ use serde::Serialize;
 use crate::corpus::{self, CorpusSpec, Item, ReadOptions, ReadReport};
 use crate::doc::Doc;
 use crate::error::{Error, Location, Result};
-use crate::metrics::{Accumulator, Groups, Summary};
+use crate::metrics::entropy::{Base, Norm};
+use crate::metrics::{Accumulator, Context, Groups, Summary};
+use crate::syntax::tree::TreeStyle;
+use crate::syntax::Pipeline;
 use crate::text::syllables::Syllables;
+
+/// What to measure and how.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Settings {
+    /// Metric groups.
+    pub groups: Groups,
+    /// Tree style for depth.
+    pub tree_style: TreeStyle,
+    /// Entropy log base.
+    pub entropy_base: Base,
+    /// Entropy normalization.
+    pub entropy_norm: Norm,
+}
+
+impl Settings {
+    /// The metrics context, loading the default models when needed.
+    pub fn context(&self) -> Result<Context<'static>> {
+        let pipeline = if self.groups.needs_syntax() {
+            Some(Pipeline::global()?)
+        } else {
+            None
+        };
+        Ok(Context {
+            groups: self.groups,
+            syllables: Syllables::global(),
+            pipeline,
+            tree_style: self.tree_style,
+            entropy_base: self.entropy_base,
+            entropy_norm: self.entropy_norm,
+        })
+    }
+}
 
 /// Items per parallel chunk.
 const CHUNK_ITEMS: usize = 16384;
@@ -34,13 +69,17 @@ pub struct CorpusResult {
     pub skipped_at: Vec<String>,
 }
 
-/// Analyse documents already in memory (library use).
-pub fn accumulate<I: IntoParallelIterator<Item = String>>(texts: I, groups: Groups) -> Accumulator {
-    let syl = Syllables::global();
+/// Analyse documents already in memory (library use): tokenize, tag and
+/// parse when the context has a pipeline, and accumulate.
+pub fn accumulate<I: IntoParallelIterator<Item = String>>(texts: I, cx: &Context) -> Accumulator {
     texts
         .into_par_iter()
         .fold(Accumulator::default, |mut acc, text| {
-            acc.add(&Doc::new(text), groups, syl);
+            let mut doc = Doc::new(text);
+            if let Some(p) = cx.pipeline {
+                p.annotate(&mut doc);
+            }
+            acc.add(&doc, cx);
             acc
         })
         .reduce(Accumulator::default, |mut a, b| {
@@ -67,9 +106,10 @@ fn progress_bar(total: u64, name: &str, quiet: bool) -> ProgressBar {
 pub fn analyze_spec(
     spec: &CorpusSpec,
     opts: &ReadOptions,
-    groups: Groups,
+    settings: &Settings,
     quiet: bool,
 ) -> Result<CorpusResult> {
+    let cx = settings.context()?;
     let counter = Arc::new(AtomicU64::new(0));
     let pb = progress_bar(corpus::total_bytes(spec), &spec.name, quiet);
     // Chunks are analysed on the thread pool while the reader goes on; at most
@@ -95,7 +135,7 @@ pub fn analyze_spec(
         let work = std::mem::replace(chunk, Vec::with_capacity(CHUNK_ITEMS));
         let tx = tx.clone();
         rayon::spawn(move || {
-            let _ = tx.send(accumulate(work, groups));
+            let _ = tx.send(accumulate(work, &cx));
         });
         *in_flight += 1;
         collect(total, in_flight, MAX_IN_FLIGHT);
@@ -137,7 +177,7 @@ pub fn analyze_spec(
         );
     }
     Ok(CorpusResult {
-        summary: total.summary(&spec.name, groups),
+        summary: total.summary(&spec.name, &cx),
         skipped: report.skipped,
         skipped_at: report.skipped_at,
     })

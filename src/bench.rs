@@ -13,7 +13,7 @@ use std::time::Instant;
 use clap::Args;
 use serde::Serialize;
 
-use crate::analyze::analyze_spec;
+use crate::analyze::{analyze_spec, Settings};
 use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::metrics::Groups;
@@ -36,6 +36,9 @@ pub struct BenchArgs {
     /// Timed runs per tool; the best is kept.
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
+    /// Metric groups to time (`readability,types,lengths` is the textstat comparison).
+    #[arg(long, default_value = "readability,types,lengths", value_name = "LIST")]
+    pub metrics: String,
     /// Write the results as JSON here.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -113,6 +116,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         args.specs.clone()
     };
     let opts = ReadOptions::default();
+    let groups: Groups = args.metrics.parse()?;
+    let settings = Settings {
+        groups,
+        ..Default::default()
+    };
     let mut rows = Vec::new();
     for s in &specs {
         let spec: CorpusSpec = s.parse()?;
@@ -120,7 +128,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let mut summary = None;
         for _ in 0..args.repeat.max(1) {
             let t = Instant::now();
-            let r = analyze_spec(&spec, &opts, Groups::default(), true)?;
+            let r = analyze_spec(&spec, &opts, &settings, true)?;
             best = best.min(t.elapsed().as_secs_f64());
             summary = Some(r.summary);
         }

@@ -4,11 +4,13 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::analyze::{analyze_spec, CorpusResult};
+use crate::analyze::{analyze_spec, CorpusResult, Settings};
 use crate::corpus::{CorpusSpec, Format, ReadOptions, Role, StepsText};
 use crate::error::Result;
+use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::Groups;
 use crate::output;
+use crate::syntax::tree::TreeStyle;
 
 /// corplex: linguistic complexity of text corpora.
 #[derive(Debug, Parser)]
@@ -29,6 +31,12 @@ pub enum Command {
         /// What to do with the table.
         #[command(subcommand)]
         action: SyllablesCmd,
+    },
+    /// Train, evaluate and run the POS tagger and dependency parser.
+    Syntax {
+        /// What to do.
+        #[command(subcommand)]
+        action: crate::syntax::commands::SyntaxCmd,
     },
     /// Benchmark `analyze` against the peer (textstat) in the same run.
     Bench(crate::bench::BenchArgs),
@@ -94,9 +102,18 @@ pub struct AnalyzeArgs {
     /// Write metrics.csv, metrics.json and metrics.md into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Metric groups: readability, types, lengths (comma list; default all).
+    /// Metric groups: readability, types, lengths, syntax, entropy (comma list; default all).
     #[arg(long, default_value = "all", value_name = "LIST")]
     pub metrics: String,
+    /// Tree style for depth: `spacy` (function heads, comparable with published tables) or `ud`.
+    #[arg(long, value_enum, default_value_t = TreeStyle::Spacy)]
+    pub tree_style: TreeStyle,
+    /// Entropy log base.
+    #[arg(long, value_enum, default_value_t = Base::Two)]
+    pub entropy_base: Base,
+    /// Entropy normalization: by the family's tokens or by all tokens.
+    #[arg(long, value_enum, default_value_t = Norm::Family)]
+    pub entropy_norm: Norm,
     /// Print the JSON to stdout instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -123,6 +140,12 @@ pub fn set_threads(n: Option<usize>) {
 /// Run `analyze` and return the per-corpus results.
 pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
     let groups: Groups = args.metrics.parse()?;
+    let settings = Settings {
+        groups,
+        tree_style: args.tree_style,
+        entropy_base: args.entropy_base,
+        entropy_norm: args.entropy_norm,
+    };
     let opts = args.read.options()?;
     let specs: Vec<CorpusSpec> = args
         .specs
@@ -131,7 +154,7 @@ pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
         .collect::<Result<_>>()?;
     specs
         .iter()
-        .map(|s| analyze_spec(s, &opts, groups, args.quiet))
+        .map(|s| analyze_spec(s, &opts, &settings, args.quiet))
         .collect()
 }
 
@@ -161,5 +184,6 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench(args) => crate::bench::run(&args),
+        Command::Syntax { action } => crate::syntax::commands::run(&action),
     }
 }

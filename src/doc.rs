@@ -66,6 +66,19 @@ pub struct Doc {
     pub tokens: Vec<Token>,
     /// Sentence bounds as token index ranges `[start, end)`, in order.
     pub sents: Vec<(u32, u32)>,
+    /// Tags and dependency heads, once the syntax stages have run.
+    pub syntax: Option<Syntax>,
+}
+
+/// The syntax layer of a [`Doc`]: one entry per token.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Syntax {
+    /// Tag class of the tagger (XPOS and UPOS).
+    pub tags: Vec<u16>,
+    /// Head token index (in the whole document); a sentence root is its own head.
+    pub heads: Vec<u32>,
+    /// Dependency label index of the parser.
+    pub labels: Vec<u16>,
 }
 
 impl Doc {
@@ -78,6 +91,7 @@ impl Doc {
             text,
             tokens,
             sents,
+            syntax: None,
         }
     }
 

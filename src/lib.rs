@@ -16,6 +16,7 @@ pub mod doc;
 pub mod error;
 pub mod metrics;
 pub mod output;
+pub mod syntax;
 pub mod text;
 
 pub use doc::Doc;

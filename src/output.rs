@@ -67,6 +67,11 @@ pub fn csv(results: &[CorpusResult]) -> String {
             u(s.types),
             u(s.types_raw),
             f(s.words_per_sentence),
+            f(s.depth_mean),
+            f(s.depth_var),
+            f(s.entropy_nn),
+            f(s.entropy_vb),
+            f(s.entropy_ad),
         ];
         out.push_str(&row.join(","));
         out.push('\n');

@@ -10,7 +10,7 @@ fn check(name: &str, spec: &str) {
     let spec = spec
         .replace("$S", &sh.join("corpora").display().to_string())
         .replace("$N", &sh.join("nlp").display().to_string());
-    let ours = &analyze_json(&[&format!("{name}={spec}")])[0];
+    let ours = &analyze_json(&["--metrics", "readability", &format!("{name}={spec}")])[0];
     let peer: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(sh.join(format!("peers/results/{name}.json"))).unwrap(),
     )

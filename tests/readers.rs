@@ -178,7 +178,7 @@ fn outputs_are_written_and_deterministic() {
     let csv = std::fs::read_to_string(o1.join("metrics.csv")).unwrap();
     assert_eq!(
         csv.lines().next().unwrap(),
-        "corpus,items,sentences,words,syllables,kincaid,types,types_raw,words_per_sentence"
+        "corpus,items,sentences,words,syllables,kincaid,types,types_raw,words_per_sentence,depth_mean,depth_var,entropy_nn,entropy_vb,entropy_ad"
     );
     assert!(csv.lines().nth(1).unwrap().starts_with("big,20000,"));
     // --metrics picks groups

@@ -6,8 +6,11 @@
 //! the thread count.
 //!
 //! Groups: [`readability`] (Flesch–Kincaid with textstat's conventions),
-//! [`types`] (word types), [`lengths`] (words per sentence).
+//! [`types`] (word types), [`lengths`] (words per sentence), [`depth`]
+//! (dependency tree depth) and [`entropy`] (word-use entropy per POS family).
 
+pub mod depth;
+pub mod entropy;
 pub mod lengths;
 pub mod readability;
 pub mod types;
@@ -18,7 +21,26 @@ use serde::Serialize;
 
 use crate::doc::Doc;
 use crate::error::Error;
+use crate::syntax::tree::TreeStyle;
+use crate::syntax::Pipeline;
 use crate::text::syllables::Syllables;
+
+/// What the accumulators need besides the document.
+#[derive(Clone, Copy)]
+pub struct Context<'a> {
+    /// Groups to compute.
+    pub groups: Groups,
+    /// Syllable counter.
+    pub syllables: &'a Syllables,
+    /// Tagger and parser, when syntax or entropy is asked for.
+    pub pipeline: Option<&'a Pipeline>,
+    /// Tree style for depth.
+    pub tree_style: TreeStyle,
+    /// Entropy log base.
+    pub entropy_base: entropy::Base,
+    /// Entropy normalization.
+    pub entropy_norm: entropy::Norm,
+}
 
 /// Which metric groups to compute.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -29,6 +51,10 @@ pub struct Groups {
     pub types: bool,
     /// Words per sentence.
     pub lengths: bool,
+    /// Tree depth (needs the parser).
+    pub syntax: bool,
+    /// POS-family entropy (needs the tagger).
+    pub entropy: bool,
 }
 
 impl Default for Groups {
@@ -37,7 +63,16 @@ impl Default for Groups {
             readability: true,
             types: true,
             lengths: true,
+            syntax: true,
+            entropy: true,
         }
+    }
+}
+
+impl Groups {
+    /// Whether the tagger and parser must run.
+    pub fn needs_syntax(&self) -> bool {
+        self.syntax || self.entropy
     }
 }
 
@@ -49,6 +84,8 @@ impl FromStr for Groups {
             readability: false,
             types: false,
             lengths: false,
+            syntax: false,
+            entropy: false,
         };
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             match part {
@@ -56,9 +93,11 @@ impl FromStr for Groups {
                 "readability" => g.readability = true,
                 "types" => g.types = true,
                 "lengths" => g.lengths = true,
+                "syntax" | "depth" => g.syntax = true,
+                "entropy" => g.entropy = true,
                 other => {
                     return Err(Error::Usage(format!(
-                        "unknown metric group `{other}` (known: readability, types, lengths, all)"
+                        "unknown metric group `{other}` (known: readability, types, lengths, syntax, entropy, all)"
                     )))
                 }
             }
@@ -78,20 +117,33 @@ pub struct Accumulator {
     pub types: types::Types,
     /// Sentence lengths.
     pub lengths: lengths::Lengths,
+    /// Tree depths.
+    pub depth: depth::Depth,
+    /// POS-family word counts.
+    pub entropy: entropy::Entropy,
 }
 
 impl Accumulator {
-    /// Add one document.
-    pub fn add(&mut self, doc: &Doc, groups: Groups, syl: &Syllables) {
+    /// Add one document (tagged and parsed when the context has a pipeline).
+    pub fn add(&mut self, doc: &Doc, cx: &Context) {
+        let groups = cx.groups;
         self.items += 1;
         if groups.readability {
-            self.readability.add(doc, syl);
+            self.readability.add(doc, cx.syllables);
         }
         if groups.types {
             self.types.add(doc);
         }
         if groups.lengths {
             self.lengths.add(doc);
+        }
+        if let Some(p) = cx.pipeline {
+            if groups.syntax {
+                self.depth.add(doc, p, cx.tree_style);
+            }
+            if groups.entropy {
+                self.entropy.add(doc, p);
+            }
         }
     }
 
@@ -101,12 +153,22 @@ impl Accumulator {
         self.readability.merge(&other.readability);
         self.types.merge(other.types);
         self.lengths.merge(&other.lengths);
+        self.depth.merge(&other.depth);
+        self.entropy.merge(other.entropy);
     }
 
     /// The finished metrics.
-    pub fn summary(&self, corpus: &str, groups: Groups) -> Summary {
+    pub fn summary(&self, corpus: &str, cx: &Context) -> Summary {
+        let groups = cx.groups;
         let r = &self.readability;
         let opt = |on: bool, v: f64| if on { Some(v) } else { None };
+        let (dm, dv) = self.depth.mean_var();
+        let ent = |f: usize| {
+            opt(
+                groups.entropy,
+                self.entropy.entropy(f, cx.entropy_base, cx.entropy_norm),
+            )
+        };
         Summary {
             corpus: corpus.to_string(),
             items: self.items,
@@ -120,6 +182,12 @@ impl Accumulator {
             words_per_sentence_var: opt(groups.lengths, self.lengths.var_pop()),
             doc_sentences: groups.lengths.then_some(self.lengths.n),
             tokens: groups.lengths.then_some(self.lengths.tokens),
+            depth_mean: opt(groups.syntax, dm),
+            depth_var: opt(groups.syntax, dv),
+            entropy_nn: ent(0),
+            entropy_vb: ent(1),
+            entropy_ad: ent(2),
+            depth_hist: groups.syntax.then(|| self.depth.hist.clone()),
         }
     }
 }
@@ -151,6 +219,18 @@ pub struct Summary {
     pub doc_sentences: Option<u64>,
     /// Tokens, punctuation included.
     pub tokens: Option<u64>,
+    /// Mean tree depth per sentence (nodes on the longest root-to-leaf path).
+    pub depth_mean: Option<f64>,
+    /// Population variance of tree depth.
+    pub depth_var: Option<f64>,
+    /// Entropy of nouns.
+    pub entropy_nn: Option<f64>,
+    /// Entropy of verbs.
+    pub entropy_vb: Option<f64>,
+    /// Entropy of adjectives and adverbs.
+    pub entropy_ad: Option<f64>,
+    /// Sentences per depth.
+    pub depth_hist: Option<std::collections::BTreeMap<u32, u64>>,
 }
 
 impl Summary {
@@ -165,6 +245,11 @@ impl Summary {
         "types",
         "types_raw",
         "words_per_sentence",
+        "depth_mean",
+        "depth_var",
+        "entropy_nn",
+        "entropy_vb",
+        "entropy_ad",
     ];
 
     /// The values of [`Summary::COLUMNS`] as text (`""` for groups not computed).
@@ -181,6 +266,11 @@ impl Summary {
             u(self.types),
             u(self.types_raw),
             f(self.words_per_sentence),
+            f(self.depth_mean),
+            f(self.depth_var),
+            f(self.entropy_nn),
+            f(self.entropy_vb),
+            f(self.entropy_ad),
         ]
     }
 }

@@ -1,7 +1,9 @@
 //! Sentence splitter over tokens.
 //!
 //! A sentence ends
-//! - at a line break (lists, headings and code lines are their own sentences);
+//! - at a blank line (paragraph break); a single line break does not end a
+//!   sentence by itself, as in spaCy's segmentation of web text (lists and
+//!   code lines stay with their neighbours unless punctuation ends them);
 //! - after terminal punctuation (`.`, `!`, `?`, `...`, `…`) and any closing
 //!   quotes or brackets glued to it, when whitespace follows and the next
 //!   token does not start with a lowercase letter;
@@ -23,9 +25,16 @@ pub fn split(text: &str, tokens: &[Token]) -> Vec<(u32, u32)> {
     let mut start = 0usize;
     let mut i = 0usize;
     while i < n {
-        let mut end_here = tokens[i].gap >= Gap::Newline || i + 1 == n;
+        let mut end_here = tokens[i].gap >= Gap::Paragraph || i + 1 == n;
         let mut last = i;
-        if !end_here && tokens[i].kind == TokenKind::Punct && tok(i).chars().any(is_terminal) {
+        // "1." opening a numbered item is a list marker, not a sentence
+        let list_marker =
+            i == start + 1 && tokens[start].kind == TokenKind::Number && tok(i) == ".";
+        if !end_here
+            && !list_marker
+            && tokens[i].kind == TokenKind::Punct
+            && tok(i).chars().any(is_terminal)
+        {
             // glue closing quotes and brackets
             while last + 1 < n
                 && tokens[last].gap == Gap::None
@@ -34,6 +43,7 @@ pub fn split(text: &str, tokens: &[Token]) -> Vec<(u32, u32)> {
                 last += 1;
             }
             if last + 1 == n || tokens[last].gap >= Gap::Newline {
+                // terminal punctuation at the end of a line
                 end_here = true;
             } else if tokens[last].gap == Gap::Space {
                 let next = tok(last + 1).chars().next().unwrap_or(' ');
@@ -82,9 +92,10 @@ mod tests {
         assert_eq!(sents("Wait... what? yes"), ["Wait... what? yes"]);
         assert_eq!(sents("pick the can"), ["pick the can"]);
         assert_eq!(
-            sents("Steps:\n1. open\n2. close"),
-            ["Steps:", "1. open", "2. close"]
+            sents("Steps:\n\n1. Open it.\n2. Close it."),
+            ["Steps:", "1. Open it.", "2. Close it."]
         );
+        assert_eq!(sents("a list\nwith lines"), ["a list\nwith lines"]);
         assert_eq!(
             sents("e.g. this one. And i.e. that."),
             ["e.g. this one.", "And i.e. that."]

@@ -1,0 +1,110 @@
+//! Word-use entropy within POS families: NN (NN NNS NNP NNPS), VB (VB VBD
+//! VBG VBN VBP VBZ), AD (JJ JJR JJS RB RBR RBS). The key is the lowercased
+//! word; p(w) = count(w) / tokens of the family (`--entropy-norm family`)
+//! or / all tokens (`all`); log base 2 (default) or e.
+
+use clap::ValueEnum;
+use rustc_hash::FxHashMap;
+
+use crate::doc::Doc;
+use crate::syntax::Pipeline;
+
+/// The three families, in column order.
+pub const FAMILIES: [&str; 3] = ["NN", "VB", "AD"];
+
+/// Family index of a PTB tag.
+pub fn family(xpos: &str) -> Option<usize> {
+    match xpos {
+        "NN" | "NNS" | "NNP" | "NNPS" => Some(0),
+        "VB" | "VBD" | "VBG" | "VBN" | "VBP" | "VBZ" => Some(1),
+        "JJ" | "JJR" | "JJS" | "RB" | "RBR" | "RBS" => Some(2),
+        _ => None,
+    }
+}
+
+/// Logarithm base.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum Base {
+    /// Bits.
+    #[default]
+    #[value(name = "2")]
+    Two,
+    /// Nats.
+    #[value(name = "e")]
+    E,
+}
+
+/// What p(w) is normalized by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum Norm {
+    /// Tokens of the family.
+    #[default]
+    Family,
+    /// All tokens, punctuation included.
+    All,
+}
+
+/// Word counts per family and the token total.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Entropy {
+    /// Lowercased word → count, per family.
+    pub counts: [FxHashMap<String, u64>; 3],
+    /// All tokens seen.
+    pub tokens: u64,
+}
+
+impl Entropy {
+    /// Add the tagged tokens of a document.
+    pub fn add(&mut self, doc: &Doc, pipe: &Pipeline) {
+        let Some(syn) = &doc.syntax else { return };
+        self.tokens += doc.tokens.len() as u64;
+        for (i, &t) in syn.tags.iter().enumerate() {
+            if let Some(f) = family(pipe.xpos(t)) {
+                let w = doc.token_text(i);
+                let m = &mut self.counts[f];
+                if let Some(c) = m.get_mut(w) {
+                    *c += 1;
+                } else {
+                    *m.entry(w.to_lowercase()).or_default() += 1;
+                }
+            }
+        }
+    }
+
+    /// Merge counts.
+    pub fn merge(&mut self, o: Entropy) {
+        self.tokens += o.tokens;
+        for (mine, theirs) in self.counts.iter_mut().zip(o.counts) {
+            for (w, c) in theirs {
+                *mine.entry(w).or_default() += c;
+            }
+        }
+    }
+
+    /// Entropy of one family.
+    pub fn entropy(&self, fam: usize, base: Base, norm: Norm) -> f64 {
+        let m = &self.counts[fam];
+        let fam_total: u64 = m.values().sum();
+        let total = match norm {
+            Norm::Family => fam_total,
+            Norm::All => self.tokens,
+        } as f64;
+        if total <= 0.0 {
+            return 0.0;
+        }
+        // sum in a fixed order so the result does not depend on hashing
+        let mut cs: Vec<u64> = m.values().copied().collect();
+        cs.sort_unstable();
+        let h: f64 = cs
+            .iter()
+            .map(|&c| {
+                let p = c as f64 / total;
+                -p * p.ln()
+            })
+            .sum();
+        match base {
+            Base::E => h,
+            Base::Two => h / std::f64::consts::LN_2,
+        }
+    }
+}

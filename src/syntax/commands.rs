@@ -1,0 +1,389 @@
+//! `corplex syntax train|eval|parse`.
+
+use std::io::{BufRead, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::corpus::{self, CorpusSpec, Item};
+use crate::doc::Doc;
+use crate::error::{Error, Result};
+use crate::syntax::conllu::{self, Sentence};
+use crate::syntax::{models_dir, save, Parser, Pipeline, Tagger};
+
+/// `corplex syntax ...`
+#[derive(Debug, Subcommand)]
+pub enum SyntaxCmd {
+    /// Train the tagger or the parser on CoNLL-U.
+    Train(TrainArgs),
+    /// Tag and parse gold-tokenized CoNLL-U and score it.
+    Eval(EvalArgs),
+    /// Tag and parse text (a corpus spec, or lines on stdin) into CoNLL-U.
+    Parse(ParseArgs),
+}
+
+/// Which model to train.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Which {
+    /// The POS tagger.
+    Tagger,
+    /// The dependency parser.
+    Parser,
+}
+
+/// `corplex syntax train`
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// tagger or parser.
+    #[arg(value_enum)]
+    pub which: Which,
+    /// Training CoNLL-U.
+    #[arg(long)]
+    pub train: PathBuf,
+    /// Development CoNLL-U (scored after every epoch; the best epoch is kept).
+    #[arg(long)]
+    pub dev: PathBuf,
+    /// Output model file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Epochs.
+    #[arg(long, default_value_t = 12)]
+    pub epochs: usize,
+    /// Shuffling seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Parser only: the tagger whose predicted tags the parser trains on
+    /// (jackknifed over `--folds` folds of the training set).
+    #[arg(long)]
+    pub tagger: Option<PathBuf>,
+    /// Parser only: folds for jackknifed training tags (0 = gold tags).
+    #[arg(long, default_value_t = 5)]
+    pub folds: usize,
+    /// Tagger epochs for each jackknife fold.
+    #[arg(long, default_value_t = 8)]
+    pub fold_epochs: usize,
+    /// Drop averaged weights smaller than this (model size).
+    #[arg(long, default_value_t = 0.01)]
+    pub prune: f32,
+}
+
+/// `corplex syntax eval`
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Gold CoNLL-U (its tokens are used; tags and trees are predicted).
+    #[arg(long)]
+    pub conllu: PathBuf,
+    /// Models folder (default: $CORPLEX_MODELS, else the crate's models/).
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `corplex syntax parse`
+#[derive(Debug, Args)]
+pub struct ParseArgs {
+    /// Corpora (`[NAME=]PATH[#FIELD]`); without any, lines are read from stdin.
+    pub specs: Vec<String>,
+    /// Output file (default stdout).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Models folder.
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+}
+
+fn bar(len: u64, msg: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(msg.to_string());
+    pb
+}
+
+/// Tags predicted by taggers trained on the other folds (jackknifing), so
+/// the parser trains on tags as noisy as those it will see.
+fn jackknife_tags(train: &[Sentence], folds: usize, epochs: usize, seed: u64) -> Vec<Vec<String>> {
+    let mut tags: Vec<Vec<String>> = vec![Vec::new(); train.len()];
+    let pb = bar(folds as u64, "jackknife taggers");
+    for k in 0..folds {
+        let rest: Vec<Sentence> = train
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % folds != k)
+            .map(|(_, s)| s.clone())
+            .collect();
+        let held: Vec<usize> = (0..train.len()).filter(|i| i % folds == k).collect();
+        let (t, _) = Tagger::train(&rest, &[], epochs, seed + k as u64, 0.01, |_, _| {});
+        let out: Vec<(usize, Vec<String>)> = held
+            .par_iter()
+            .map(|&i| {
+                let words: Vec<&str> = train[i].words.iter().map(|w| w.form.as_str()).collect();
+                (
+                    i,
+                    t.tag(&words)
+                        .into_iter()
+                        .map(|c| t.xpos(c).to_string())
+                        .collect(),
+                )
+            })
+            .collect();
+        for (i, v) in out {
+            tags[i] = v;
+        }
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    tags
+}
+
+fn train(args: &TrainArgs) -> Result<()> {
+    let train = conllu::read_file(&args.train)?;
+    let dev = conllu::read_file(&args.dev)?;
+    eprintln!(
+        "corplex: {} training and {} dev sentences",
+        train.len(),
+        dev.len()
+    );
+    let pb = bar(args.epochs as u64, "epochs");
+    let t0 = Instant::now();
+    match args.which {
+        Which::Tagger => {
+            let (t, hist) = Tagger::train(
+                &train,
+                &dev,
+                args.epochs,
+                args.seed,
+                args.prune,
+                |e, secs| {
+                    pb.suspend(|| {
+                        eprintln!(
+                            "epoch {:>2}  train {:.2}  dev UPOS {:.2}  XPOS {:.2}  ({secs:.1}s)",
+                            e.epoch, e.train_acc, e.dev_upos, e.dev_xpos
+                        )
+                    });
+                    pb.inc(1);
+                },
+            );
+            pb.finish_and_clear();
+            save(&args.out, &t)?;
+            let best = hist
+                .iter()
+                .max_by(|a, b| (a.dev_upos + a.dev_xpos).total_cmp(&(b.dev_upos + b.dev_xpos)))
+                .expect("epochs");
+            eprintln!(
+                "corplex: saved {} (epoch {}, dev UPOS {:.2} XPOS {:.2}, {} features, {:.0}s)",
+                args.out.display(),
+                best.epoch,
+                best.dev_upos,
+                best.dev_xpos,
+                t.n_features(),
+                t0.elapsed().as_secs_f64()
+            );
+        }
+        Which::Parser => {
+            let tagger_path = args
+                .tagger
+                .clone()
+                .unwrap_or_else(|| models_dir().join("tagger.bin"));
+            let tagger: Tagger = crate::syntax::load(&tagger_path)?;
+            let mut train = train;
+            if args.folds > 1 {
+                let tags = jackknife_tags(&train, args.folds, args.fold_epochs, args.seed);
+                for (s, t) in train.iter_mut().zip(tags) {
+                    for (w, x) in s.words.iter_mut().zip(t) {
+                        w.xpos = x;
+                    }
+                }
+            }
+            let mut dev = dev;
+            for s in dev.iter_mut() {
+                let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
+                let tags: Vec<String> = tagger
+                    .tag(&words)
+                    .into_iter()
+                    .map(|c| tagger.xpos(c).to_string())
+                    .collect();
+                for (w, x) in s.words.iter_mut().zip(tags) {
+                    w.xpos = x;
+                }
+            }
+            let (p, hist) = Parser::train(
+                &train,
+                &dev,
+                args.epochs,
+                args.seed,
+                args.prune,
+                |e, secs| {
+                    pb.suspend(|| {
+                        eprintln!(
+                            "epoch {:>2}  dev UAS {:.2}  LAS {:.2}  ({secs:.1}s)",
+                            e.epoch, e.dev_uas, e.dev_las
+                        )
+                    });
+                    pb.inc(1);
+                },
+            );
+            pb.finish_and_clear();
+            save(&args.out, &p)?;
+            let best = hist
+                .iter()
+                .max_by(|a, b| (a.dev_uas + a.dev_las).total_cmp(&(b.dev_uas + b.dev_las)))
+                .expect("epochs");
+            eprintln!(
+                "corplex: saved {} (epoch {}, dev UAS {:.2} LAS {:.2}, {} features, {:.0}s)",
+                args.out.display(),
+                best.epoch,
+                best.dev_uas,
+                best.dev_las,
+                p.n_features(),
+                t0.elapsed().as_secs_f64()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Scores of `syntax eval`.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalScores {
+    /// UPOS accuracy.
+    pub upos: f64,
+    /// XPOS accuracy.
+    pub xpos: f64,
+    /// Unlabeled attachment score, punctuation included.
+    pub uas: f64,
+    /// Labeled attachment score (universal relation), punctuation included.
+    pub las: f64,
+    /// Tokens scored.
+    pub tokens: usize,
+    /// Tagging + parsing throughput.
+    pub tokens_per_sec: f64,
+    /// Seconds to load the models.
+    pub load_seconds: f64,
+}
+
+/// Tag and parse gold-tokenized sentences and score them.
+pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
+    let t0 = Instant::now();
+    let results: Vec<(usize, usize, usize, usize, usize)> = sents
+        .par_iter()
+        .map(|s| {
+            let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
+            let tags = pipe.tagger.tag(&words);
+            let xpos: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
+            let p = pipe.parser.parse(&words, &xpos);
+            let gold = s.head_indices();
+            let (mut u, mut x, mut ua, mut la) = (0, 0, 0, 0);
+            for (i, w) in s.words.iter().enumerate() {
+                u += (pipe.tagger.upos(tags[i]) == w.upos) as usize;
+                x += (xpos[i] == w.xpos) as usize;
+                if p.heads[i] == gold[i] {
+                    ua += 1;
+                    let pl = if p.heads[i] == i {
+                        "root"
+                    } else {
+                        pipe.label(p.labels[i])
+                    };
+                    la += (pl.split(':').next() == w.deprel.split(':').next()) as usize;
+                }
+            }
+            (words.len(), u, x, ua, la)
+        })
+        .collect();
+    let secs = t0.elapsed().as_secs_f64();
+    let n: usize = results.iter().map(|r| r.0).sum();
+    let pct = |k: fn(&(usize, usize, usize, usize, usize)) -> usize| {
+        100.0 * results.iter().map(k).sum::<usize>() as f64 / n.max(1) as f64
+    };
+    EvalScores {
+        upos: pct(|r| r.1),
+        xpos: pct(|r| r.2),
+        uas: pct(|r| r.3),
+        las: pct(|r| r.4),
+        tokens: n,
+        tokens_per_sec: n as f64 / secs,
+        load_seconds: 0.0,
+    }
+}
+
+fn load_pipeline(dir: Option<&Path>) -> Result<(Pipeline, f64)> {
+    let t0 = Instant::now();
+    let p = Pipeline::load(&dir.map(Path::to_path_buf).unwrap_or_else(models_dir))?;
+    Ok((p, t0.elapsed().as_secs_f64()))
+}
+
+fn parse(args: &ParseArgs) -> Result<()> {
+    let (pipe, _) = load_pipeline(args.models.as_deref())?;
+    let mut texts: Vec<String> = Vec::new();
+    if args.specs.is_empty() {
+        for line in std::io::stdin().lock().lines() {
+            let line = line.map_err(|e| Error::Other(format!("stdin: {e}")))?;
+            if let Some(t) = corpus::clean(&line) {
+                texts.push(t.to_string());
+            }
+        }
+    } else {
+        for s in &args.specs {
+            let spec: CorpusSpec = s.parse()?;
+            corpus::read_spec(&spec, &Default::default(), None, &mut |it: Item| {
+                texts.push(it.text);
+                Ok(())
+            })?;
+        }
+    }
+    let docs: Vec<Doc> = texts
+        .into_par_iter()
+        .map(|t| {
+            let mut d = Doc::new(t);
+            pipe.annotate(&mut d);
+            d
+        })
+        .collect();
+    let mut buf = Vec::new();
+    {
+        let mut w = BufWriter::new(&mut buf);
+        for (i, d) in docs.iter().enumerate() {
+            crate::syntax::write_doc_conllu(&mut w, d, &pipe, i)
+                .map_err(|e| Error::Other(e.to_string()))?;
+        }
+        w.flush().map_err(|e| Error::Other(e.to_string()))?;
+    }
+    match &args.out {
+        Some(p) => crate::output::write_atomic(p, &buf),
+        None => std::io::stdout()
+            .write_all(&buf)
+            .map_err(|e| Error::Other(e.to_string())),
+    }
+}
+
+/// Run a `syntax` subcommand.
+pub fn run(cmd: &SyntaxCmd) -> Result<()> {
+    match cmd {
+        SyntaxCmd::Train(a) => train(a),
+        SyntaxCmd::Eval(a) => {
+            let (pipe, load_s) = load_pipeline(a.models.as_deref())?;
+            let sents = conllu::read_file(&a.conllu)?;
+            let mut s = evaluate(&pipe, &sents);
+            s.load_seconds = load_s;
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&s).expect("serializable")
+                );
+            } else {
+                println!("UPOS {:.2}  XPOS {:.2}  UAS {:.2}  LAS {:.2}  tokens {}  tokens/s {:.0}  (models loaded in {:.0} ms)", s.upos, s.xpos, s.uas, s.las, s.tokens, s.tokens_per_sec, s.load_seconds * 1000.0);
+            }
+            Ok(())
+        }
+        SyntaxCmd::Parse(a) => parse(a),
+    }
+}

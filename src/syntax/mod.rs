@@ -1,0 +1,169 @@
+//! Syntax: corplex's own English POS tagger and dependency parser, trained
+//! on UD English-EWT and committed under `models/`.
+//!
+//! Stages: [`tagger`] (XPOS + UPOS) → [`parser`] (heads + UD labels) →
+//! [`tree`] (depth, tree styles). [`conllu`] reads and writes treebanks;
+//! [`perceptron`] is the shared learner.
+
+pub mod commands;
+pub mod conllu;
+pub mod parser;
+pub mod perceptron;
+pub mod tagger;
+pub mod tree;
+
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use crate::doc::Doc;
+use crate::error::{Error, Location, Result};
+pub use parser::Parser;
+pub use tagger::Tagger;
+
+const MAGIC: &[u8; 8] = b"CORPLEX1";
+
+/// Save a model: magic, then bincode.
+pub fn save<T: Serialize>(path: &Path, model: &T) -> Result<()> {
+    let mut bytes = MAGIC.to_vec();
+    bincode::serialize_into(&mut bytes, model)
+        .map_err(|e| Error::Other(format!("cannot encode the model: {e}")))?;
+    crate::output::write_atomic(path, &bytes)
+}
+
+/// Load a model saved by [`save`].
+pub fn load<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let f = crate::corpus::open_file(path)?;
+    let mut r = BufReader::with_capacity(1 << 20, f);
+    let mut magic = [0u8; 8];
+    r.read_exact(&mut magic).map_err(|e| Error::io(path, e))?;
+    if &magic != MAGIC {
+        return Err(Error::input(
+            Location::file(path),
+            "not a corplex model file",
+        ));
+    }
+    bincode::deserialize_from(r)
+        .map_err(|e| Error::input(Location::file(path), format!("corrupt model: {e}")))
+}
+
+/// The folder models are loaded from: `$CORPLEX_MODELS`, else the crate's
+/// `models/`.
+pub fn models_dir() -> PathBuf {
+    std::env::var_os("CORPLEX_MODELS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("models"))
+}
+
+/// A tagger and a parser.
+pub struct Pipeline {
+    /// The tagger.
+    pub tagger: Tagger,
+    /// The parser.
+    pub parser: Parser,
+}
+
+impl Pipeline {
+    /// Load `tagger.bin` and `parser.bin` from a folder.
+    pub fn load(dir: &Path) -> Result<Pipeline> {
+        let (t, p) = rayon::join(
+            || load::<Tagger>(&dir.join("tagger.bin")),
+            || load::<Parser>(&dir.join("parser.bin")),
+        );
+        Ok(Pipeline {
+            tagger: t?,
+            parser: p?,
+        })
+    }
+
+    /// The default pipeline, loaded once.
+    pub fn global() -> Result<&'static Pipeline> {
+        static P: OnceLock<std::result::Result<Pipeline, String>> = OnceLock::new();
+        P.get_or_init(|| Pipeline::load(&models_dir()).map_err(|e| e.to_string()))
+            .as_ref()
+            .map_err(|e| Error::Other(format!("cannot load the syntax models: {e}")))
+    }
+
+    /// Tag and parse every sentence of a document, filling its syntax layer.
+    pub fn annotate(&self, doc: &mut Doc) {
+        let n = doc.tokens.len();
+        let mut syn = crate::doc::Syntax {
+            tags: Vec::with_capacity(n),
+            heads: Vec::with_capacity(n),
+            labels: Vec::with_capacity(n),
+        };
+        for &(a, b) in &doc.sents {
+            let (a, b) = (a as usize, b as usize);
+            let words: Vec<&str> = (a..b).map(|i| doc.token_text(i)).collect();
+            let tags = self.tagger.tag(&words);
+            let xpos: Vec<&str> = tags.iter().map(|&t| self.tagger.xpos(t)).collect();
+            let p = self.parser.parse(&words, &xpos);
+            for (k, &t) in tags.iter().enumerate() {
+                syn.tags.push(t);
+                syn.heads.push((a + p.heads[k]) as u32);
+                syn.labels.push(p.labels[k]);
+            }
+        }
+        doc.syntax = Some(syn);
+    }
+
+    /// XPOS string of a tag class.
+    pub fn xpos(&self, t: u16) -> &str {
+        self.tagger.xpos(t)
+    }
+
+    /// UD label string of a label index.
+    pub fn label(&self, l: u16) -> &str {
+        &self.parser.labels[l as usize]
+    }
+}
+
+/// Write a parsed document as CoNLL-U.
+pub fn write_doc_conllu<W: Write>(
+    w: &mut BufWriter<W>,
+    doc: &Doc,
+    pipe: &Pipeline,
+    doc_id: usize,
+) -> std::io::Result<()> {
+    let Some(syn) = &doc.syntax else {
+        return Ok(());
+    };
+    for (si, &(a, b)) in doc.sents.iter().enumerate() {
+        let (a, b) = (a as usize, b as usize);
+        let st = doc.tokens[a].start as usize;
+        let en = doc.tokens[b - 1].end as usize;
+        writeln!(w, "# sent_id = {}-{}", doc_id + 1, si + 1)?;
+        writeln!(w, "# text = {}", doc.text[st..en].replace('\n', " "))?;
+        for i in a..b {
+            let h = syn.heads[i] as usize;
+            let head = if h == i { 0 } else { h - a + 1 };
+            let label = if h == i {
+                "root"
+            } else {
+                pipe.label(syn.labels[i])
+            };
+            let misc = if doc.tokens[i].gap == crate::doc::Gap::None && i + 1 < b {
+                "SpaceAfter=No"
+            } else {
+                "_"
+            };
+            let t = syn.tags[i];
+            writeln!(
+                w,
+                "{}\t{}\t_\t{}\t{}\t_\t{}\t{}\t_\t{}",
+                i - a + 1,
+                doc.token_text(i),
+                pipe.tagger.upos(t),
+                pipe.xpos(t),
+                head,
+                label,
+                misc
+            )?;
+        }
+        writeln!(w)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,347 @@
+//! Greedy averaged-perceptron POS tagger predicting XPOS and UPOS jointly.
+//!
+//! Classes are the (XPOS, UPOS) pairs seen in training. Features: the word,
+//! affixes, shape, neighbouring words and their affixes and shapes, the two
+//! previous predicted tags and their combinations with the word. Frequent
+//! unambiguous words are tagged from a tag dictionary.
+
+use std::time::Instant;
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rustc_hash::FxHashMap;
+use serde::{Deserialize, Serialize};
+
+use crate::syntax::conllu::Sentence;
+use crate::syntax::perceptron::{argmax, feat, hash_str, Model, Trainer};
+
+/// A trained tagger.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Tagger {
+    /// (XPOS, UPOS) per class.
+    pub classes: Vec<(String, String)>,
+    tagdict: FxHashMap<String, u16>,
+    /// Hash of each class's XPOS (the previous-tag features).
+    class_hash: Vec<u64>,
+    model: Model,
+}
+
+/// Per-token hashed strings the features use.
+#[derive(Clone, Copy)]
+struct Tok {
+    raw: u64,
+    norm: u64,
+    shape: u64,
+    suf: [u64; 4],
+    pre: [u64; 3],
+}
+
+fn norm(w: &str) -> String {
+    if w.chars().next().is_some_and(|c| c.is_ascii_digit()) {
+        let s: String = w
+            .chars()
+            .map(|c| if c.is_ascii_digit() { '0' } else { c })
+            .collect();
+        return if s.len() > 6 { "!DIGITS".into() } else { s };
+    }
+    w.to_lowercase()
+}
+
+/// Word shape: X x d for upper, lower, digit, other characters kept; runs
+/// collapsed.
+pub fn shape(w: &str) -> String {
+    let mut out = String::new();
+    let mut last = '\0';
+    for c in w.chars() {
+        let s = if c.is_uppercase() {
+            'X'
+        } else if c.is_lowercase() {
+            'x'
+        } else if c.is_numeric() {
+            'd'
+        } else {
+            c
+        };
+        if s != last {
+            out.push(s);
+            last = s;
+        }
+    }
+    out
+}
+
+fn suffix(s: &str, n: usize) -> &str {
+    let start = s.char_indices().rev().nth(n - 1).map_or(0, |(i, _)| i);
+    &s[start..]
+}
+
+fn prefix(s: &str, n: usize) -> &str {
+    let end = s.char_indices().nth(n).map_or(s.len(), |(i, _)| i);
+    &s[..end]
+}
+
+fn edge(name: &str) -> Tok {
+    let h = hash_str(name);
+    Tok {
+        raw: h,
+        norm: h,
+        shape: h,
+        suf: [h; 4],
+        pre: [h; 3],
+    }
+}
+
+fn features(toks: &[Tok], i: usize, p1: u64, p2: u64, out: &mut Vec<u64>) {
+    out.clear();
+    let start = edge("-START-");
+    let end = edge("-END-");
+    let get = |j: isize| -> Tok {
+        if j < 0 {
+            start
+        } else if j as usize >= toks.len() {
+            end
+        } else {
+            toks[j as usize]
+        }
+    };
+    let w = toks[i];
+    let i = i as isize;
+    let (m1, m2, n1, n2) = (get(i - 1), get(i - 2), get(i + 1), get(i + 2));
+    let first = if i == 0 { 1 } else { 2 };
+    out.extend_from_slice(&[
+        feat(0, &[]),
+        feat(1, &[w.norm]),
+        feat(2, &[w.suf[0]]),
+        feat(3, &[w.suf[1]]),
+        feat(4, &[w.suf[2]]),
+        feat(5, &[w.suf[3]]),
+        feat(6, &[w.pre[0]]),
+        feat(7, &[w.pre[1]]),
+        feat(8, &[w.pre[2]]),
+        feat(9, &[w.shape]),
+        feat(10, &[w.raw]),
+        feat(11, &[p1]),
+        feat(12, &[p2]),
+        feat(13, &[p1, p2]),
+        feat(14, &[p1, w.norm]),
+        feat(15, &[m1.norm]),
+        feat(16, &[m1.suf[2]]),
+        feat(17, &[m2.norm]),
+        feat(18, &[n1.norm]),
+        feat(19, &[n1.suf[2]]),
+        feat(20, &[n2.norm]),
+        feat(21, &[m1.norm, w.norm]),
+        feat(22, &[w.norm, n1.norm]),
+        feat(23, &[m1.shape, w.shape, n1.shape]),
+        feat(24, &[p1, n1.norm]),
+        feat(25, &[n1.shape]),
+        feat(26, &[n1.suf[1]]),
+        feat(27, &[first, w.shape]),
+        feat(28, &[n2.suf[2]]),
+        feat(29, &[p1, w.suf[2]]),
+    ]);
+}
+
+fn prepare(words: &[&str]) -> Vec<Tok> {
+    words
+        .iter()
+        .map(|w| {
+            let n = norm(w);
+            Tok {
+                raw: hash_str(w),
+                norm: hash_str(&n),
+                shape: hash_str(&shape(w)),
+                suf: [1, 2, 3, 4].map(|k| hash_str(suffix(&n, k))),
+                pre: [1, 2, 3].map(|k| hash_str(prefix(&n, k))),
+            }
+        })
+        .collect()
+}
+
+/// Per-epoch report of training.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpochScore {
+    /// Epoch (1-based).
+    pub epoch: usize,
+    /// Training accuracy (joint tag) during the epoch.
+    pub train_acc: f64,
+    /// Dev UPOS accuracy.
+    pub dev_upos: f64,
+    /// Dev XPOS accuracy.
+    pub dev_xpos: f64,
+}
+
+impl Tagger {
+    /// Tag a sentence: class indices.
+    pub fn tag(&self, words: &[&str]) -> Vec<u16> {
+        let toks = prepare(words);
+        let start = hash_str("-START-");
+        let mut out: Vec<u16> = Vec::with_capacity(words.len());
+        let mut feats = Vec::with_capacity(32);
+        let mut scores = Vec::with_capacity(self.classes.len());
+        for i in 0..toks.len() {
+            if let Some(&c) = self.tagdict.get(words[i]) {
+                out.push(c);
+                continue;
+            }
+            let p1 = if i >= 1 {
+                self.class_hash[out[i - 1] as usize]
+            } else {
+                start
+            };
+            let p2 = if i >= 2 {
+                self.class_hash[out[i - 2] as usize]
+            } else {
+                start
+            };
+            features(&toks, i, p1, p2, &mut feats);
+            self.model.scores(&feats, &mut scores);
+            out.push(argmax(&scores, |_| true).unwrap_or(0) as u16);
+        }
+        out
+    }
+
+    /// XPOS of a class.
+    pub fn xpos(&self, c: u16) -> &str {
+        &self.classes[c as usize].0
+    }
+
+    /// UPOS of a class.
+    pub fn upos(&self, c: u16) -> &str {
+        &self.classes[c as usize].1
+    }
+
+    /// Number of weighted features.
+    pub fn n_features(&self) -> usize {
+        self.model.n_features()
+    }
+
+    /// (UPOS, XPOS) accuracy on gold-tokenized sentences.
+    pub fn evaluate(&self, sents: &[Sentence]) -> (f64, f64) {
+        use rayon::prelude::*;
+        let (n, u, x) = sents
+            .par_iter()
+            .map(|s| {
+                let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
+                let tags = self.tag(&words);
+                let mut u = 0;
+                let mut x = 0;
+                for (w, &t) in s.words.iter().zip(&tags) {
+                    u += (self.upos(t) == w.upos) as usize;
+                    x += (self.xpos(t) == w.xpos) as usize;
+                }
+                (s.words.len(), u, x)
+            })
+            .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+        (
+            100.0 * u as f64 / n.max(1) as f64,
+            100.0 * x as f64 / n.max(1) as f64,
+        )
+    }
+
+    /// Train on `train`, scoring `dev` after each epoch; the epoch with the
+    /// best dev XPOS+UPOS is kept.
+    pub fn train(
+        train: &[Sentence],
+        dev: &[Sentence],
+        epochs: usize,
+        seed: u64,
+        prune: f32,
+        mut on_epoch: impl FnMut(&EpochScore, f64),
+    ) -> (Tagger, Vec<EpochScore>) {
+        // classes and tag dictionary
+        let mut class_of: FxHashMap<(String, String), u16> = FxHashMap::default();
+        let mut classes = Vec::new();
+        let mut counts: FxHashMap<&str, FxHashMap<u16, u32>> = FxHashMap::default();
+        for s in train {
+            for w in &s.words {
+                let key = (w.xpos.clone(), w.upos.clone());
+                let c = *class_of.entry(key.clone()).or_insert_with(|| {
+                    classes.push(key);
+                    (classes.len() - 1) as u16
+                });
+                *counts
+                    .entry(w.form.as_str())
+                    .or_default()
+                    .entry(c)
+                    .or_default() += 1;
+            }
+        }
+        let mut tagdict = FxHashMap::default();
+        for (w, cs) in &counts {
+            let total: u32 = cs.values().sum();
+            let (&best, &n) = cs
+                .iter()
+                .max_by_key(|(c, n)| (**n, std::cmp::Reverse(**c)))
+                .unwrap();
+            if total >= 20 && n as f64 / total as f64 >= 0.995 {
+                tagdict.insert(w.to_string(), best);
+            }
+        }
+        let class_hash: Vec<u64> = classes.iter().map(|(x, _)| hash_str(x)).collect();
+        let start = hash_str("-START-");
+        let mut trainer = Trainer::new(classes.len());
+        let mut order: Vec<usize> = (0..train.len()).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut feats = Vec::with_capacity(32);
+        let mut scores = Vec::new();
+        let mut history = Vec::new();
+        let mut best: Option<(f64, Tagger)> = None;
+        for epoch in 1..=epochs {
+            let t0 = Instant::now();
+            order.shuffle(&mut rng);
+            let (mut correct, mut total) = (0usize, 0usize);
+            for &si in &order {
+                let s = &train[si];
+                let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
+                let toks = prepare(&words);
+                let mut prev: Vec<u16> = Vec::with_capacity(words.len());
+                for (i, w) in s.words.iter().enumerate() {
+                    let gold = class_of[&(w.xpos.clone(), w.upos.clone())];
+                    if let Some(&c) = tagdict.get(words[i]) {
+                        prev.push(c);
+                        continue;
+                    }
+                    let p1 = if i >= 1 {
+                        class_hash[prev[i - 1] as usize]
+                    } else {
+                        start
+                    };
+                    let p2 = if i >= 2 {
+                        class_hash[prev[i - 2] as usize]
+                    } else {
+                        start
+                    };
+                    features(&toks, i, p1, p2, &mut feats);
+                    trainer.scores(&feats, &mut scores);
+                    let guess = argmax(&scores, |_| true).unwrap_or(0);
+                    trainer.tick();
+                    trainer.update(gold as usize, guess, &feats);
+                    correct += (guess == gold as usize) as usize;
+                    total += 1;
+                    prev.push(guess as u16);
+                }
+            }
+            let tagger = Tagger {
+                classes: classes.clone(),
+                tagdict: tagdict.clone(),
+                class_hash: class_hash.clone(),
+                model: trainer.finish(prune),
+            };
+            let (du, dx) = tagger.evaluate(dev);
+            let score = EpochScore {
+                epoch,
+                train_acc: 100.0 * correct as f64 / total.max(1) as f64,
+                dev_upos: du,
+                dev_xpos: dx,
+            };
+            on_epoch(&score, t0.elapsed().as_secs_f64());
+            // without dev data the last epoch is kept
+            if dev.is_empty() || best.as_ref().is_none_or(|(b, _)| du + dx > *b) {
+                best = Some((du + dx, tagger));
+            }
+            history.push(score);
+        }
+        (best.expect("at least one epoch").1, history)
+    }
+}

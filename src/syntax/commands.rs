@@ -269,18 +269,57 @@ pub struct EvalScores {
     pub tokens_per_sec: f64,
     /// Seconds to load the models.
     pub load_seconds: f64,
+    /// Mean sentence depth of the gold trees (`ud` style).
+    pub depth_gold_ud: f64,
+    /// Mean sentence depth of the parsed trees (`ud` style).
+    pub depth_parsed_ud: f64,
+    /// Mean sentence depth of the gold trees converted to `spacy` style.
+    pub depth_gold_spacy: f64,
+    /// Mean sentence depth of the parsed trees converted to `spacy` style.
+    pub depth_parsed_spacy: f64,
 }
 
 /// Tag and parse gold-tokenized sentences and score them.
 pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
+    use crate::syntax::tree::{to_spacy, tree_depth};
     let t0 = Instant::now();
-    let results: Vec<(usize, usize, usize, usize, usize)> = sents
+    let parsed: Vec<(Vec<u16>, crate::syntax::parser::Parse)> = sents
         .par_iter()
         .map(|s| {
             let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
             let tags = pipe.tagger.tag(&words);
             let xpos: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
             let p = pipe.parser.parse(&words, &xpos);
+            (tags, p)
+        })
+        .collect();
+    let secs = t0.elapsed().as_secs_f64();
+    let mut depth = [0f64; 4];
+    for (s, (tags, p)) in sents.iter().zip(&parsed) {
+        let gold = s.head_indices();
+        let glab: Vec<&str> = s.words.iter().map(|w| w.deprel.as_str()).collect();
+        let gx: Vec<&str> = s.words.iter().map(|w| w.xpos.as_str()).collect();
+        let plab: Vec<&str> = (0..p.heads.len())
+            .map(|i| {
+                if p.heads[i] == i {
+                    "root"
+                } else {
+                    pipe.label(p.labels[i])
+                }
+            })
+            .collect();
+        let px: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
+        depth[0] += tree_depth(&gold) as f64;
+        depth[1] += tree_depth(&p.heads) as f64;
+        depth[2] += tree_depth(&to_spacy(&gold, &glab, &gx)) as f64;
+        depth[3] += tree_depth(&to_spacy(&p.heads, &plab, &px)) as f64;
+    }
+    let ns = sents.len().max(1) as f64;
+    let results: Vec<(usize, usize, usize, usize, usize)> = sents
+        .iter()
+        .zip(&parsed)
+        .map(|(s, (tags, p))| {
+            let xpos: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
             let gold = s.head_indices();
             let (mut u, mut x, mut ua, mut la) = (0, 0, 0, 0);
             for (i, w) in s.words.iter().enumerate() {
@@ -296,10 +335,9 @@ pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
                     la += (pl.split(':').next() == w.deprel.split(':').next()) as usize;
                 }
             }
-            (words.len(), u, x, ua, la)
+            (s.words.len(), u, x, ua, la)
         })
         .collect();
-    let secs = t0.elapsed().as_secs_f64();
     let n: usize = results.iter().map(|r| r.0).sum();
     let pct = |k: fn(&(usize, usize, usize, usize, usize)) -> usize| {
         100.0 * results.iter().map(k).sum::<usize>() as f64 / n.max(1) as f64
@@ -312,6 +350,10 @@ pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
         tokens: n,
         tokens_per_sec: n as f64 / secs,
         load_seconds: 0.0,
+        depth_gold_ud: depth[0] / ns,
+        depth_parsed_ud: depth[1] / ns,
+        depth_gold_spacy: depth[2] / ns,
+        depth_parsed_spacy: depth[3] / ns,
     }
 }
 
@@ -381,6 +423,7 @@ pub fn run(cmd: &SyntaxCmd) -> Result<()> {
                 );
             } else {
                 println!("UPOS {:.2}  XPOS {:.2}  UAS {:.2}  LAS {:.2}  tokens {}  tokens/s {:.0}  (models loaded in {:.0} ms)", s.upos, s.xpos, s.uas, s.las, s.tokens, s.tokens_per_sec, s.load_seconds * 1000.0);
+                println!("depth (mean nodes per sentence): gold ud {:.3}  parsed ud {:.3}  gold spacy-style {:.3}  parsed spacy-style {:.3}", s.depth_gold_ud, s.depth_parsed_ud, s.depth_gold_spacy, s.depth_parsed_spacy);
             }
             Ok(())
         }

@@ -3,13 +3,14 @@
 //! Depth is the number of nodes on the longest root-to-leaf path (a root
 //! alone is 1). Two styles: `ud`, the tree as parsed (content heads), and
 //! `spacy`, a deterministic conversion toward the function-head style of
-//! spaCy's English parser (ClearNLP dependencies):
-//! - adpositions head their objects: `case` dependents become the head of
-//!   their nominal (`prep` → `pobj`), possessive `'s` excepted;
-//! - copulas head their predicates: the `cop` verb takes the predicate's
-//!   place and its subject, auxiliaries, marker and punctuation (`attr` /
-//!   `acomp`);
-//! - coordination chains: each conjunct attaches to the previous one.
+//! spaCy's English parser: adpositions head their objects (`prep` → `pobj`).
+//!
+//! The rule set was chosen by measuring against spaCy 3.8 `en_core_web_sm`
+//! on the reference corpora (`../shared/peers/results`): flipping `case`
+//! alone gives the closest mean depths (sum of |Δ| over 11 corpora 1.60);
+//! adding copula heads (2.50) or chained conjuncts (2.05) moves every LLM
+//! corpus further from spaCy, whose statistical parser attaches such
+//! material flatter than the UD conversion would suggest.
 
 use clap::ValueEnum;
 
@@ -70,58 +71,25 @@ fn base(label: &str) -> &str {
 
 /// Convert UD heads toward spaCy's style. `labels` are UD relations,
 /// `xpos` the PTB tags (to keep possessive `'s` as in spaCy).
+///
+/// Adpositions head their objects: the first `case` dependent of a nominal
+/// takes the nominal's place and the nominal attaches to it (`prep` →
+/// `pobj`), possessive `'s` excepted.
 pub fn to_spacy(heads: &[usize], labels: &[&str], xpos: &[&str]) -> Vec<usize> {
     let n = heads.len();
     let mut h = heads.to_vec();
-    let is_root = |h: &[usize], i: usize| h[i] == i;
-    // 1. coordination chains: conj k attaches to the previous conjunct
-    for head in 0..n {
-        let conjs: Vec<usize> = (0..n)
-            .filter(|&d| d != head && heads[d] == head && base(labels[d]) == "conj")
-            .collect();
-        let mut prev = head;
-        for d in conjs {
-            h[d] = prev;
-            prev = d;
-        }
-    }
-    // 2. adpositions head their objects
     for a in 0..n {
-        if base(labels[a]) != "case" || xpos[a] == "POS" || is_root(&h, a) {
+        if base(labels[a]) != "case" || xpos[a] == "POS" || h[a] == a {
+            continue;
+        }
+        // only the first case marker of the nominal takes over
+        if (0..a).any(|k| heads[k] == heads[a] && base(labels[k]) == "case" && xpos[k] != "POS") {
             continue;
         }
         let obj = h[a];
-        // only the first case marker of the nominal takes over
-        if (0..a).any(|k| h[k] == obj && base(labels[k]) == "case" && xpos[k] != "POS") {
-            continue;
-        }
         let up = h[obj];
         h[a] = if up == obj { a } else { up };
         h[obj] = a;
-    }
-    // 3. copulas head their predicates
-    for c in 0..n {
-        if base(labels[c]) != "cop" {
-            continue;
-        }
-        let pred = heads[c];
-        if pred == c || h[c] != pred {
-            continue;
-        }
-        let up = h[pred];
-        h[c] = if up == pred { c } else { up };
-        h[pred] = c;
-        for d in 0..n {
-            if d != c
-                && h[d] == pred
-                && matches!(
-                    base(labels[d]),
-                    "nsubj" | "csubj" | "expl" | "aux" | "mark" | "punct"
-                )
-            {
-                h[d] = c;
-            }
-        }
     }
     h
 }
@@ -149,11 +117,19 @@ mod tests {
         assert_eq!(s, vec![0, 0, 3, 1]); // on heads mat, sat heads on
         assert_eq!(tree_depth(&heads), 3);
         assert_eq!(tree_depth(&s), 4); // prep -> pobj -> det
-                                       // "it is red": red(root) <- nsubj it, cop is
-        let s = to_spacy(&[2, 2, 2], &["nsubj", "cop", "root"], &["PRP", "VBZ", "JJ"]);
-        assert_eq!(s, vec![1, 1, 1]);
-        // "a , b and c": conj chain
-        let s = to_spacy(&[0, 0, 0, 0], &["root", "conj", "conj", "conj"], &["NN"; 4]);
-        assert_eq!(s, vec![0, 0, 1, 2]);
+                                       // possessive 's stays a dependent: "John 's car"
+        let s = to_spacy(
+            &[2, 0, 2],
+            &["nmod:poss", "case", "root"],
+            &["NNP", "POS", "NN"],
+        );
+        assert_eq!(s, vec![2, 0, 2]);
+        // "out of the box": only the first case marker takes over
+        let s = to_spacy(
+            &[3, 3, 3, 3],
+            &["case", "case", "det", "root"],
+            &["IN", "IN", "DT", "NN"],
+        );
+        assert_eq!(s, vec![0, 3, 3, 0]);
     }
 }

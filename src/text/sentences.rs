@@ -25,7 +25,13 @@ pub fn split(text: &str, tokens: &[Token]) -> Vec<(u32, u32)> {
     let mut start = 0usize;
     let mut i = 0usize;
     while i < n {
-        let mut end_here = tokens[i].gap >= Gap::Paragraph || i + 1 == n;
+        let line_break = match tokens[i].gap {
+            Gap::Paragraph => true,
+            // a single line break ends a sentence unless the text runs on in lowercase
+            Gap::Newline => i + 1 < n && !tok(i + 1).starts_with(|c: char| c.is_lowercase()),
+            _ => false,
+        };
+        let mut end_here = line_break || i + 1 == n;
         let mut last = i;
         // "1." opening a numbered item is a list marker, not a sentence
         let list_marker =

@@ -1,10 +1,12 @@
 //! `corplex bench`: throughput of `analyze` against the peer, both measured
 //! in the same run on the same corpora.
 //!
-//! The peer is textstat's whole-text Flesch–Kincaid grade, timed by
-//! `benches/textstat_peer.py` (run with the peers' Python environment) on
-//! the same items that corplex reads. corplex is timed end to end (reading,
-//! tokenizing, all readability/types/lengths metrics), best of `--repeat`.
+//! Peers: textstat's whole-text Flesch–Kincaid grade, timed by
+//! `benches/textstat_peer.py` on the same items corplex reads (corplex runs
+//! readability, types and lengths); or spaCy `en_core_web_sm`, timed by the
+//! peers' own `reference.py --bench-only` (corplex runs every metric,
+//! tagging and parsing included). corplex is timed end to end (reading,
+//! tokenizing, metrics), best of `--repeat`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -36,12 +38,23 @@ pub struct BenchArgs {
     /// Timed runs per tool; the best is kept.
     #[arg(long, default_value_t = 3)]
     pub repeat: usize,
-    /// Metric groups to time (`readability,types,lengths` is the textstat comparison).
-    #[arg(long, default_value = "readability,types,lengths", value_name = "LIST")]
-    pub metrics: String,
+    /// The peer: `textstat` (whole-text FK; corplex runs readability, types,
+    /// lengths) or `spacy` (en_core_web_sm via the peers' script; corplex
+    /// runs every metric: tagging, parsing, depth, entropy).
+    #[arg(long, value_enum, default_value_t = Peer::Textstat)]
+    pub peer: Peer,
     /// Write the results as JSON here.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+}
+
+/// The tool corplex is timed against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Peer {
+    /// textstat's whole-text Flesch–Kincaid grade.
+    Textstat,
+    /// spaCy's pipeline (`nlp.pipe`), best of 1 and 2 processes.
+    Spacy,
 }
 
 /// One corpus's timings.
@@ -58,8 +71,10 @@ pub struct BenchRow {
     /// corplex's grade.
     pub corplex_kincaid: f64,
     /// Peer seconds (best run).
+    #[serde(rename = "peer_s")]
     pub textstat_s: Option<f64>,
     /// Peer words per second.
+    #[serde(rename = "peer_words_per_s")]
     pub textstat_words_per_s: Option<f64>,
     /// Peer's grade on the same text.
     pub textstat_kincaid: Option<f64>,
@@ -108,6 +123,40 @@ fn peer(py: &Path, peers: &Path, spec: &str, repeat: usize) -> Result<serde_json
         .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))
 }
 
+/// spaCy's throughput on the corpus (the peers' `--bench-only` timing on a
+/// 100k-word sample, best of 1 and 2 processes): (seconds, words/s).
+fn spacy_peer(py: &Path, peers: &Path, name: &str, spec: &str) -> Result<(f64, f64)> {
+    let dir = tempfile::tempdir().map_err(|e| Error::Other(e.to_string()))?;
+    let out = Command::new(py)
+        .arg(peers.join("reference.py"))
+        .arg(spec)
+        .args(["--bench-only", "--bench", "1,2", "--out"])
+        .arg(dir.path())
+        .output()
+        .map_err(|e| Error::io(py, e))?;
+    if !out.status.success() {
+        return Err(Error::Other(format!(
+            "the spaCy peer failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        )));
+    }
+    let j: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join(format!("{name}.json")))
+            .map_err(|e| Error::Other(e.to_string()))?,
+    )
+    .map_err(|e| Error::Other(e.to_string()))?;
+    let b = &j["timing"]["bench_spacy"];
+    let best = ["n_process_1", "n_process_2"]
+        .iter()
+        .filter_map(|k| Some((b[k]["seconds"].as_f64()?, b[k]["words_per_s"].as_f64()?)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .ok_or_else(|| Error::Other("no spaCy timing in the peer's output".into()))?;
+    Ok(best)
+}
+
 /// Run the benchmark and print a table.
 pub fn run(args: &BenchArgs) -> Result<()> {
     let specs = if args.specs.is_empty() {
@@ -116,7 +165,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         args.specs.clone()
     };
     let opts = ReadOptions::default();
-    let groups: Groups = args.metrics.parse()?;
+    let groups: Groups = match args.peer {
+        Peer::Textstat => "readability,types,lengths".parse()?,
+        Peer::Spacy => Groups::default(),
+    };
     let settings = Settings {
         groups,
         ..Default::default()
@@ -145,7 +197,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             textstat_kincaid: None,
             ratio: None,
         };
-        if let Some(py) = &args.python {
+        if let (Some(py), Peer::Spacy) = (&args.python, args.peer) {
+            let secs = spacy_peer(py, &args.peers, &spec.name, s)?;
+            row.textstat_s = Some(secs.0);
+            row.textstat_words_per_s = Some(secs.1);
+            row.ratio = Some(row.corplex_words_per_s / secs.1);
+        } else if let Some(py) = &args.python {
             let p = peer(py, &args.peers, s, args.repeat.max(1))?;
             let secs = p["seconds"].as_f64().unwrap_or(f64::NAN);
             let pw = p["words"].as_f64().unwrap_or(f64::NAN);
@@ -157,16 +214,13 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         rows.push(row);
     }
     println!("threads: {}", rayon::current_num_threads());
+    let peer_name = match args.peer {
+        Peer::Textstat => "textstat_w/s",
+        Peer::Spacy => "spacy_w/s",
+    };
     println!(
         "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>9} {:>9}",
-        "corpus",
-        "words",
-        "corplex_s",
-        "corplex_w/s",
-        "textstat_w/s",
-        "ratio",
-        "fk_ours",
-        "fk_peer"
+        "corpus", "words", "corplex_s", "corplex_w/s", peer_name, "ratio", "fk_ours", "fk_peer"
     );
     for r in &rows {
         println!(

@@ -137,19 +137,34 @@ impl Trainer {
 }
 
 /// A trained, averaged model: an open-addressing table from feature hash
-/// to a row of `(class, weight)` entries. Scoring prefetches every slot and
-/// row before summing, so the memory accesses of one prediction overlap.
+/// to a row of `(class, weight)` entries; long rows are also kept dense and
+/// summed with SIMD. Scoring prefetches every slot and row before summing,
+/// so the memory accesses of one prediction overlap.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(from = "ModelData", into = "ModelData")]
 pub struct Model {
     /// Number of classes.
     pub n_classes: usize,
     mask: usize,
-    /// key, row start, row length (key 0 = empty slot).
-    slots: Vec<(u64, u32, u32)>,
+    slots: Vec<Slot>,
     entries: Vec<(u16, f32)>,
+    dense: Vec<f32>,
     len: usize,
 }
+
+/// One table slot (key 0 = empty).
+#[derive(Debug, Clone, Copy, Default)]
+struct Slot {
+    key: u64,
+    start: u32,
+    len: u32,
+    /// Offset of the dense row, or `NO_DENSE`.
+    dense: u32,
+}
+
+const NO_DENSE: u32 = u32::MAX;
+/// Rows with at least this many entries are also stored dense.
+const DENSE_MIN: usize = 12;
 
 /// The stored form of a [`Model`]: rows sorted by feature.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -173,20 +188,36 @@ impl From<ModelData> for Model {
     fn from(d: ModelData) -> Model {
         let cap = (d.keys.len() * 2).next_power_of_two().max(16);
         let mask = cap - 1;
-        let mut slots = vec![(0u64, 0u32, 0u32); cap];
+        let mut slots = vec![Slot::default(); cap];
+        let mut dense = Vec::new();
+        let nc = d.n_classes;
         for (k, &(s, n)) in d.keys.iter().zip(&d.rows) {
             let k = slot_key(*k);
             let mut i = (k as usize) & mask;
-            while slots[i].0 != 0 && slots[i].0 != k {
+            while slots[i].key != 0 && slots[i].key != k {
                 i = (i + 1) & mask;
             }
-            slots[i] = (k, s, n);
+            let mut off = NO_DENSE;
+            if n as usize >= DENSE_MIN.min(nc.max(1)) {
+                off = dense.len() as u32;
+                dense.resize(dense.len() + nc, 0.0);
+                for &(c, w) in &d.entries[s as usize..(s + n) as usize] {
+                    dense[off as usize + c as usize] = w;
+                }
+            }
+            slots[i] = Slot {
+                key: k,
+                start: s,
+                len: n,
+                dense: off,
+            };
         }
         Model {
-            n_classes: d.n_classes,
+            n_classes: nc,
             mask,
             slots,
             entries: d.entries,
+            dense,
             len: d.keys.len(),
         }
     }
@@ -194,7 +225,12 @@ impl From<ModelData> for Model {
 
 impl From<Model> for ModelData {
     fn from(m: Model) -> ModelData {
-        let mut rows: Vec<(u64, u32, u32)> = m.slots.into_iter().filter(|s| s.0 != 0).collect();
+        let mut rows: Vec<(u64, u32, u32)> = m
+            .slots
+            .iter()
+            .filter(|s| s.key != 0)
+            .map(|s| (s.key, s.start, s.len))
+            .collect();
         rows.sort_unstable();
         ModelData {
             n_classes: m.n_classes,
@@ -231,15 +267,15 @@ impl Model {
     }
 
     #[inline]
-    fn find(&self, f: u64) -> Option<(u32, u32)> {
+    fn find(&self, f: u64) -> Option<Slot> {
         let k = slot_key(f);
         let mut i = (k as usize) & self.mask;
         loop {
             let s = self.slots[i];
-            if s.0 == k {
-                return Some((s.1, s.2));
+            if s.key == k {
+                return Some(s);
             }
-            if s.0 == 0 {
+            if s.key == 0 {
                 return None;
             }
             i = (i + 1) & self.mask;
@@ -249,28 +285,43 @@ impl Model {
     /// Scores of every class for a feature set.
     #[inline]
     pub fn scores(&self, feats: &[u64], scores: &mut Vec<f32>) {
+        let nc = self.n_classes;
         scores.clear();
-        scores.resize(self.n_classes, 0.0);
+        scores.resize(nc, 0.0);
         if self.slots.is_empty() {
             return;
         }
         for &f in feats {
             prefetch(&self.slots[(slot_key(f) as usize) & self.mask]);
         }
-        let mut rows = [(0u32, 0u32); 128];
+        let mut rows = [Slot::default(); 128];
         let mut n = 0;
         for &f in feats {
             if let Some(r) = self.find(f) {
-                prefetch(&self.entries[r.0 as usize]);
+                if r.dense != NO_DENSE {
+                    prefetch(&self.dense[r.dense as usize]);
+                } else {
+                    prefetch(&self.entries[r.start as usize]);
+                }
                 if n < rows.len() {
                     rows[n] = r;
                     n += 1;
                 }
             }
         }
-        for &(s, len) in &rows[..n] {
-            for &(c, w) in &self.entries[s as usize..(s + len) as usize] {
-                scores[c as usize] += w;
+        let scores = &mut scores[..nc];
+        for r in &rows[..n] {
+            if r.dense != NO_DENSE {
+                let row = &self.dense[r.dense as usize..r.dense as usize + nc];
+                for (s, w) in scores.iter_mut().zip(row) {
+                    *s += *w;
+                }
+            } else {
+                for &(c, w) in &self.entries[r.start as usize..(r.start + r.len) as usize] {
+                    if let Some(s) = scores.get_mut(c as usize) {
+                        *s += w;
+                    }
+                }
             }
         }
     }

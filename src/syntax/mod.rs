@@ -137,13 +137,15 @@ pub fn write_doc_conllu<W: Write>(
         let en = doc.tokens[b - 1].end as usize;
         writeln!(w, "# sent_id = {}-{}", doc_id + 1, si + 1)?;
         writeln!(w, "# text = {}", doc.text[st..en].replace('\n', " "))?;
+        // CoNLL-U allows one root: further roots the greedy parser left
+        // attach to the first one as `parataxis`
+        let first_root = (a..b).find(|&i| syn.heads[i] as usize == i);
         for i in a..b {
             let h = syn.heads[i] as usize;
-            let head = if h == i { 0 } else { h - a + 1 };
-            let label = if h == i {
-                "root"
-            } else {
-                pipe.label(syn.labels[i])
+            let (head, label) = match (h == i, first_root) {
+                (true, Some(r)) if r != i => (r - a + 1, "parataxis"),
+                (true, _) => (0, "root"),
+                (false, _) => (h - a + 1, pipe.label(syn.labels[i])),
             };
             let misc = if doc.tokens[i].gap == crate::doc::Gap::None && i + 1 < b {
                 "SpaceAfter=No"

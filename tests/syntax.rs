@@ -1,0 +1,137 @@
+//! The tagger and parser end to end: evaluation on EWT, CoNLL-U output,
+//! and the depth / entropy columns against spaCy's values in ../shared.
+
+mod common;
+use common::{analyze_json, corplex, shared};
+
+#[test]
+fn eval_on_ewt_test_reports_every_key() {
+    let sh = shared();
+    let f = sh.join("nlp/ud_english_ewt/en_ewt-ud-test.conllu");
+    let out = corplex(&["syntax", "eval", "--json", "--conllu", f.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in ["upos", "xpos", "uas", "las", "tokens", "tokens_per_sec"] {
+        assert!(v[k].is_number(), "missing {k}");
+    }
+    assert_eq!(v["tokens"], 25094);
+    // regression floors of the committed models (targets are higher; see README)
+    assert!(v["upos"].as_f64().unwrap() >= 94.5, "{v}");
+    assert!(v["xpos"].as_f64().unwrap() >= 94.0, "{v}");
+    assert!(v["uas"].as_f64().unwrap() >= 83.5, "{v}");
+    assert!(v["las"].as_f64().unwrap() >= 80.0, "{v}");
+    // the parsed trees' depth stays near the gold trees' depth (ud style)
+    let (g, p) = (
+        v["depth_gold_ud"].as_f64().unwrap(),
+        v["depth_parsed_ud"].as_f64().unwrap(),
+    );
+    assert!((g - p).abs() <= 0.2, "gold {g} parsed {p}");
+}
+
+#[test]
+fn parse_writes_valid_conllu() {
+    let d = tempfile::tempdir().unwrap();
+    let txt = d.path().join("in.txt");
+    std::fs::write(&txt, "Pick up the red block and put it in the blue bowl.\nThe robot can't see the cup. It moves left.\n").unwrap();
+    let out_f = d.path().join("out.conllu");
+    let out = corplex(&[
+        "syntax",
+        "parse",
+        txt.to_str().unwrap(),
+        "--out",
+        out_f.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sents = corplex::syntax::conllu::read_file(&out_f).unwrap();
+    assert_eq!(sents.len(), 3);
+    for s in &sents {
+        let roots = s.words.iter().filter(|w| w.head == 0).count();
+        assert_eq!(roots, 1, "one root per sentence");
+        assert!(s
+            .words
+            .iter()
+            .all(|w| !w.xpos.is_empty() && !w.upos.is_empty() && !w.deprel.is_empty()));
+    }
+    assert_eq!(sents[1].words[2].form, "ca");
+    assert_eq!(sents[1].words[3].form, "n't");
+    // the trees are acyclic
+    for s in &sents {
+        let heads = s.head_indices();
+        assert!(corplex::syntax::tree::token_depths(&heads)
+            .iter()
+            .all(|&d| d >= 1 && d as usize <= heads.len()));
+    }
+}
+
+fn check(name: &str, spec: &str, depth_tol: f64, entropy_tol: f64) {
+    let sh = shared();
+    let spec = spec.replace("$S", &sh.join("corpora").display().to_string());
+    let ours = &analyze_json(&["--metrics", "syntax,entropy", &format!("{name}={spec}")])[0];
+    let peer: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(sh.join(format!("peers/results/{name}.json"))).unwrap(),
+    )
+    .unwrap();
+    let sp = &peer["spacy"];
+    let (d, pd) = (
+        ours["depth_mean"].as_f64().unwrap(),
+        sp["depth"]["per_sentence_nodes"]["mean"].as_f64().unwrap(),
+    );
+    assert!(
+        (d - pd).abs() <= depth_tol,
+        "{name}: depth {d} vs spaCy {pd}"
+    );
+    for (col, fam) in [
+        ("entropy_nn", "NN"),
+        ("entropy_vb", "VB"),
+        ("entropy_ad", "AD"),
+    ] {
+        let (e, pe) = (
+            ours[col].as_f64().unwrap(),
+            sp["entropy"][fam]["lower_family_log2"].as_f64().unwrap(),
+        );
+        assert!(
+            (e - pe).abs() <= entropy_tol,
+            "{name}: {col} {e} vs spaCy {pe}"
+        );
+    }
+}
+
+#[test]
+fn lima_depth_and_entropy_match_spacy() {
+    // the tolerances: depth ±0.10, entropy ±0.10 bits
+    check("lima_all", "$S/lima/lima.json#*", 0.10, 0.10);
+    check(
+        "lima_test_prompts",
+        "$S/lima/lima_test.jsonl#conversations.0",
+        0.10,
+        0.10,
+    );
+}
+
+#[test]
+fn language_table_depth_matches_spacy() {
+    let lt = "$S/language_table/sim_instructions_block4.tsv,$S/language_table/sim_instructions_block8.tsv,$S/language_table/sim_instructions_nchoosek.tsv";
+    // depth meets ±0.10; the AD entropy is 0.35 bits low (spaCy tags
+    // "left"/"right"/"top" differently): a regression bound, not the target
+    check("lt_sim", lt, 0.10, 0.40);
+}
+
+#[test]
+fn rt1_is_within_the_known_gap() {
+    // RT-1 commands: depth +0.26 and VB entropy +0.37 from spaCy (PP
+    // attachment and imperative verbs out of EWT's domain). Regression bound.
+    check(
+        "rt1",
+        "$S/rt1/fractal20220817_instructions_multinet.txt",
+        0.35,
+        0.45,
+    );
+}

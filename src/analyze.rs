@@ -67,6 +67,9 @@ pub struct CorpusResult {
     /// Where the first skipped records were.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub skipped_at: Vec<String>,
+    /// The accumulated counts (for profiles).
+    #[serde(skip)]
+    pub accumulator: Accumulator,
 }
 
 /// Analyse documents already in memory (library use): tokenize, tag and
@@ -180,5 +183,6 @@ pub fn analyze_spec(
         summary: total.summary(&spec.name, &cx),
         skipped: report.skipped,
         skipped_at: report.skipped_at,
+        accumulator: total,
     })
 }

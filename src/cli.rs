@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::analyze::{analyze_spec, CorpusResult, Settings};
-use crate::corpus::{CorpusSpec, Format, ReadOptions, Role, StepsText};
+use crate::corpus::{CorpusSpec, Format, Per, ReadOptions, Role, StepsText};
 use crate::error::Result;
 use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::Groups;
@@ -38,6 +38,10 @@ pub enum Command {
         #[command(subcommand)]
         action: crate::syntax::commands::SyntaxCmd,
     },
+    /// Regenerate the complexity tables, plots and profiles of the registered corpora.
+    Report(crate::report::ReportArgs),
+    /// Put a new dataset beside the reference corpora (bootstrap intervals, depth test, vocabulary overlap).
+    Compare(crate::report::compare::CompareArgs),
     /// Benchmark `analyze` against the peer (textstat) in the same run.
     Bench(crate::bench::BenchArgs),
 }
@@ -74,6 +78,9 @@ pub struct ReadArgs {
     /// Longest line or record accepted, in bytes.
     #[arg(long, default_value_t = 16 << 20, value_name = "N")]
     pub max_record_bytes: usize,
+    /// TFRecord (RLDS) episodes: one item per `episode` or per `step`.
+    #[arg(long, value_enum, default_value_t = Per::Episode)]
+    pub per: Per,
 }
 
 impl ReadArgs {
@@ -89,6 +96,7 @@ impl ReadArgs {
             steps_text: self.steps_text,
             skip_bad: self.skip_bad,
             max_record_bytes: self.max_record_bytes,
+            per: self.per,
         })
     }
 }
@@ -184,6 +192,8 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench(args) => crate::bench::run(&args),
+        Command::Report(args) => crate::report::run(&args),
+        Command::Compare(args) => crate::report::compare::run(&args),
         Command::Syntax { action } => crate::syntax::commands::run(&action),
     }
 }

@@ -4,6 +4,7 @@
 //! [`corpus`] (readers: spec → items) → [`text`] (tokens, sentences,
 //! syllables) → [`doc::Doc`] → [`metrics`] (mergeable accumulators) →
 //! [`output`] (table, CSV, JSON, Markdown). [`analyze`] composes them;
+//! [`report`] regenerates the study's tables and plots and compares corpora;
 //! [`cli`] holds every command-line flag and the binary is a thin wrapper.
 
 #![warn(missing_docs)]
@@ -16,6 +17,7 @@ pub mod doc;
 pub mod error;
 pub mod metrics;
 pub mod output;
+pub mod report;
 pub mod syntax;
 pub mod text;
 

@@ -17,6 +17,7 @@ pub mod json;
 pub mod lima;
 pub mod lines;
 pub mod table;
+pub mod tfrecord;
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read};
@@ -55,6 +56,8 @@ pub enum Format {
     Cost,
     /// CoNLL-U (the `# text =` comments are the items).
     Conllu,
+    /// TFRecord shards of `tf.train.Example` (RLDS / TFDS releases).
+    TfRecord,
 }
 
 impl FromStr for Format {
@@ -70,9 +73,10 @@ impl FromStr for Format {
             "lima" => Format::Lima,
             "cost" => Format::Cost,
             "conllu" => Format::Conllu,
+            "tfrecord" | "rlds" | "tfds" => Format::TfRecord,
             other => {
                 return Err(Error::Usage(format!(
-                    "unknown format `{other}` (known: lines, jsonl, json, csv, tsv, parquet, lima, cost, conllu)"
+                    "unknown format `{other}` (known: lines, jsonl, json, csv, tsv, parquet, lima, cost, conllu, tfrecord)"
                 )))
             }
         })
@@ -101,6 +105,16 @@ pub enum StepsText {
     Full,
 }
 
+/// What one item of an RLDS episode is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Per {
+    /// One item per episode (its instruction).
+    #[default]
+    Episode,
+    /// One item per step.
+    Step,
+}
+
 /// Options shared by all readers.
 #[derive(Debug, Clone)]
 pub struct ReadOptions {
@@ -114,6 +128,8 @@ pub struct ReadOptions {
     pub skip_bad: bool,
     /// Longest line or record accepted, in bytes.
     pub max_record_bytes: usize,
+    /// TFRecord episodes: one item per episode or per step.
+    pub per: Per,
 }
 
 impl Default for ReadOptions {
@@ -124,6 +140,7 @@ impl Default for ReadOptions {
             steps_text: StepsText::Plain,
             skip_bad: false,
             max_record_bytes: 16 << 20,
+            per: Per::Episode,
         }
     }
 }
@@ -217,6 +234,13 @@ pub type BytesRead = Arc<AtomicU64>;
 /// Detect a file's format from its extension (and, for `.json`/`.jsonl`
 /// without a field, its content: COST or LIMA).
 pub fn detect(path: &Path, field: Option<&str>) -> Result<Format> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if name.contains(".tfrecord") || name.ends_with(".tfrec") {
+        return Ok(Format::TfRecord);
+    }
     let ext = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
@@ -410,7 +434,8 @@ pub fn read_spec(
     sink: &mut Sink<'_>,
 ) -> Result<ReadReport> {
     let mut report = ReadReport::default();
-    for path in &spec.paths {
+    for path in expand_globs(&spec.paths)? {
+        let path = &path;
         let field = spec.field.as_deref();
         let format = match opts.format {
             Some(f) => f,
@@ -427,9 +452,33 @@ pub fn read_spec(
             Format::Lima => lima::read(path, opts, c, &mut report, sink)?,
             Format::Cost => cost::read(path, field, opts, c, &mut report, sink)?,
             Format::Conllu => conllu::read(path, opts, c, &mut report, sink)?,
+            Format::TfRecord => tfrecord::read(path, field, opts, c, &mut report, sink)?,
         }
     }
     Ok(report)
+}
+
+/// Expand shard globs (`train.tfrecord-*`): each pattern must match a file.
+pub fn expand_globs(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in paths {
+        let s = p.to_string_lossy();
+        if !s.contains(['*', '?', '[']) || p.exists() {
+            out.push(p.clone());
+            continue;
+        }
+        let mut matched: Vec<PathBuf> = glob::glob(&s)
+            .map_err(|e| Error::Usage(format!("{s}: bad glob: {e}")))?
+            .filter_map(|r| r.ok())
+            .filter(|p| p.is_file())
+            .collect();
+        if matched.is_empty() {
+            return Err(Error::input(Location::file(p), "no file matches this glob"));
+        }
+        matched.sort();
+        out.extend(matched);
+    }
+    Ok(out)
 }
 
 /// Total size of a spec's files (for progress bars); missing files count 0.

@@ -1,6 +1,8 @@
 //! `corplex compare`: a new dataset beside the reference corpora, with what
 //! the usual tools do not give — 95% bootstrap intervals per metric
-//! (items resampled, seeded), a Mann–Whitney U test of the depth
+//! (items resampled, seeded; percentile intervals — for type counts and
+//! entropies they describe the resampled statistic, biased low because
+//! resamples lose rare types), a Mann–Whitney U test of the depth
 //! distributions with its effect size, and the share of the new corpus's
 //! tokens unseen in each reference. A reference whose raw data is absent is
 //! read from its profile (point values, no interval).
@@ -275,6 +277,9 @@ fn with_ci(id: &str, label: &str, it: &Items, s: &Summary, b: usize, seed: u64) 
         .into_par_iter()
         .map(|m| {
             let mut scratch = Vec::new();
+            // percentile interval; for types and entropies it describes the
+            // resampled statistic, which is biased low (resamples lose rare
+            // types), so it can lie below the full-corpus value
             let ci = bootstrap_ci(n, b, seed.wrapping_add(m as u64), |c| {
                 stat(it, m, c, &mut scratch)
             });
@@ -295,10 +300,11 @@ fn with_ci(id: &str, label: &str, it: &Items, s: &Summary, b: usize, seed: u64) 
     }
 }
 
-fn fmt_cell(v: f64, ci: Option<(f64, f64)>) -> String {
+fn fmt_cell(metric: &str, v: f64, ci: Option<(f64, f64)>) -> String {
+    let d = if metric == "types" { 0 } else { 2 };
     match ci {
-        Some((lo, hi)) => format!("{v:.2} [{lo:.2}, {hi:.2}]"),
-        None => format!("{v:.2}"),
+        Some((lo, hi)) => format!("{v:.d$} [{lo:.d$}, {hi:.d$}]"),
+        None => format!("{v:.d$}"),
     }
 }
 
@@ -408,7 +414,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         let mut row = vec![m.to_string()];
         row.extend(out.iter().map(|c| {
             let (v, ci) = c.metrics[m];
-            fmt_cell(v, ci)
+            fmt_cell(m, v, ci)
         }));
         t.add_row(row);
     }

@@ -11,8 +11,7 @@ use serde_json::Value;
 
 use crate::corpus::fieldpath::FieldPath;
 use crate::corpus::{
-    bad, check_binary, decode_line, emit, open_text, read_line_bounded, BytesRead, ReadOptions,
-    ReadReport, Sink,
+    bad, check_binary, emit, for_each_line, open_text, BytesRead, ReadOptions, ReadReport, Sink,
 };
 use crate::error::{Error, Location, Result};
 
@@ -49,66 +48,31 @@ pub fn read_jsonl(
     let loc = Location::file(path).with_field(field);
     let fp = FieldPath::parse(field);
     let mut r = open_text(path, counter)?;
-    let mut buf = Vec::new();
-    let mut line = 0u64;
-    while let Some(fits) = read_line_bounded(&mut r, &mut buf, opts.max_record_bytes)
-        .map_err(|e| Error::io(path, e))?
-    {
-        line += 1;
-        let at = loc.at_line(line);
-        if !fits {
-            bad(
-                report,
-                opts,
-                Error::input(
-                    at,
-                    format!(
-                        "line is longer than the limit of {} bytes (--max-record-bytes)",
-                        opts.max_record_bytes
-                    ),
-                ),
-            )?;
-            continue;
-        }
-        check_binary(&buf, &loc, line)?;
-        let text = match decode_line(&buf, &loc, line) {
-            Ok(t) => t,
-            Err(e) => {
-                bad(report, opts, e)?;
-                continue;
-            }
-        };
+    for_each_line(&mut r, path, &loc, opts, report, |line, text, report| {
         if text.trim().is_empty() {
-            continue;
+            return Ok(());
         }
-        let v: Value = match serde_json::from_str(text) {
-            Ok(v) => v,
-            Err(e) => {
-                bad(
-                    report,
-                    opts,
-                    Error::input(
-                        at,
-                        format!(
-                            "malformed JSON at column {}: {}",
-                            e.column(),
-                            strip_position(&e)
-                        ),
-                    ),
-                )?;
-                continue;
-            }
-        };
-        match select(&v, &fp, &at) {
-            Ok(texts) => {
-                for t in texts {
-                    emit(sink, report, &t)?;
-                }
-            }
-            Err(e) => bad(report, opts, e)?,
+        let at = loc.at_line(line);
+        let texts = parse_line(text, &at).and_then(|v| select(&v, &fp, &at));
+        match texts {
+            Ok(texts) => texts.iter().try_for_each(|t| emit(sink, report, t)),
+            Err(e) => bad(report, opts, e),
         }
-    }
-    Ok(())
+    })
+}
+
+/// Parse one JSON line, naming the column on failure.
+pub fn parse_line(text: &str, at: &Location) -> Result<Value> {
+    serde_json::from_str(text).map_err(|e| {
+        Error::input(
+            at.clone(),
+            format!(
+                "malformed JSON at column {}: {}",
+                e.column(),
+                strip_position(&e)
+            ),
+        )
+    })
 }
 
 /// serde_json's message without its " at line L column C" tail.

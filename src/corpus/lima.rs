@@ -8,10 +8,9 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use crate::corpus::json::{peek_start, stream_array};
+use crate::corpus::json::{parse_line, peek_start, stream_array};
 use crate::corpus::{
-    bad, check_binary, decode_line, emit, open_text, read_line_bounded, BytesRead, ReadOptions,
-    ReadReport, Role, Sink,
+    bad, emit, for_each_line, open_text, BytesRead, ReadOptions, ReadReport, Role, Sink,
 };
 use crate::error::{Error, Location, Result};
 
@@ -106,59 +105,18 @@ pub fn read(
                 Err(e) => bad(report, opts, e),
             },
         ),
-        Some(_) => {
-            let mut buf = Vec::new();
-            let mut line = 0u64;
-            while let Some(fits) = read_line_bounded(&mut r, &mut buf, opts.max_record_bytes)
-                .map_err(|e| Error::io(path, e))?
-            {
-                line += 1;
-                let at = loc.at_line(line);
-                if !fits {
-                    bad(
-                        report,
-                        opts,
-                        Error::input(
-                            at,
-                            format!(
-                                "line is longer than the limit of {} bytes (--max-record-bytes)",
-                                opts.max_record_bytes
-                            ),
-                        ),
-                    )?;
-                    continue;
-                }
-                check_binary(&buf, &loc, line)?;
-                let text = match decode_line(&buf, &loc, line) {
-                    Ok(t) => t,
-                    Err(e) => {
-                        bad(report, opts, e)?;
-                        continue;
-                    }
-                };
-                if text.trim().is_empty() {
-                    continue;
-                }
-                let turns = serde_json::from_str::<Value>(text)
-                    .map_err(|e| {
-                        Error::input(
-                            at.clone(),
-                            format!("malformed JSON at column {}: {e}", e.column()),
-                        )
-                    })
-                    .and_then(|v| conversation_turns(&v, &at));
-                match turns {
-                    Ok(turns) => {
-                        for (u, t) in turns {
-                            if keep(opts.role, u) {
-                                emit(sink, report, &t)?;
-                            }
-                        }
-                    }
-                    Err(e) => bad(report, opts, e)?,
-                }
+        Some(_) => for_each_line(&mut r, path, &loc, opts, report, |line, text, report| {
+            if text.trim().is_empty() {
+                return Ok(());
             }
-            Ok(())
-        }
+            let at = loc.at_line(line);
+            match parse_line(text, &at).and_then(|v| conversation_turns(&v, &at)) {
+                Ok(turns) => turns
+                    .iter()
+                    .filter(|(u, _)| keep(opts.role, *u))
+                    .try_for_each(|(_, t)| emit(sink, report, t)),
+                Err(e) => bad(report, opts, e),
+            }
+        }),
     }
 }

@@ -399,6 +399,40 @@ pub fn decode_line<'a>(buf: &'a [u8], loc: &Location, line: u64) -> Result<&'a s
     })
 }
 
+/// Read text line by line: an over-long line or invalid UTF-8 is a bad
+/// record (skipped and reported with `--skip-bad`), a NUL byte stops the
+/// read (a binary file). `each(line_number, text, report)` gets every line.
+pub fn for_each_line<R: BufRead>(
+    r: &mut R,
+    path: &Path,
+    loc: &Location,
+    opts: &ReadOptions,
+    report: &mut ReadReport,
+    mut each: impl FnMut(u64, &str, &mut ReadReport) -> Result<()>,
+) -> Result<()> {
+    let mut buf = Vec::new();
+    let mut line = 0u64;
+    while let Some(fits) =
+        read_line_bounded(r, &mut buf, opts.max_record_bytes).map_err(|e| Error::io(path, e))?
+    {
+        line += 1;
+        if !fits {
+            let msg = format!(
+                "line is longer than the limit of {} bytes (--max-record-bytes)",
+                opts.max_record_bytes
+            );
+            bad(report, opts, Error::input(loc.at_line(line), msg))?;
+            continue;
+        }
+        check_binary(&buf, loc, line)?;
+        match decode_line(&buf, loc, line) {
+            Ok(text) => each(line, text, report)?,
+            Err(e) => bad(report, opts, e)?,
+        }
+    }
+    Ok(())
+}
+
 /// Trim an item as Python's `str.strip()` does; `None` when nothing is left.
 pub fn clean(text: &str) -> Option<&str> {
     let t = text.trim_matches(crate::text::chars::is_space);

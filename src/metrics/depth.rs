@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use crate::doc::Doc;
-use crate::syntax::tree::{to_spacy, tree_depth, TreeStyle};
+use crate::syntax::tree::{tree_depth, TreeStyle};
 use crate::syntax::Pipeline;
 
 /// Histogram of sentence depths (nodes on the longest root-to-leaf path).
@@ -17,26 +17,11 @@ pub struct Depth {
 impl Depth {
     /// Add the sentences of a parsed document.
     pub fn add(&mut self, doc: &Doc, pipe: &Pipeline, style: TreeStyle) {
-        let Some(syn) = &doc.syntax else { return };
+        if doc.syntax.is_none() {
+            return;
+        }
         for &(a, b) in &doc.sents {
-            let (a, b) = (a as usize, b as usize);
-            let heads: Vec<usize> = (a..b).map(|i| syn.heads[i] as usize - a).collect();
-            let heads = match style {
-                TreeStyle::Ud => heads,
-                TreeStyle::Spacy => {
-                    let labels: Vec<&str> = (a..b)
-                        .map(|i| {
-                            if syn.heads[i] as usize == i {
-                                "root"
-                            } else {
-                                pipe.label(syn.labels[i])
-                            }
-                        })
-                        .collect();
-                    let xpos: Vec<&str> = (a..b).map(|i| pipe.xpos(syn.tags[i])).collect();
-                    to_spacy(&heads, &labels, &xpos)
-                }
-            };
+            let heads = pipe.sentence_heads(doc, a as usize, b as usize, style);
             *self.hist.entry(tree_depth(&heads)).or_default() += 1;
         }
     }

@@ -27,7 +27,7 @@ use crate::report::profile::Profile;
 use crate::report::registry::{default_path, Registry};
 use crate::report::stats::{bootstrap_ci, mann_whitney, MannWhitney};
 use crate::report::tables::Row;
-use crate::syntax::tree::{to_spacy, tree_depth};
+use crate::syntax::tree::tree_depth;
 
 /// `corplex compare`
 #[derive(Debug, Args)]
@@ -106,19 +106,8 @@ fn collect_items(spec: &CorpusSpec, cx: &Context) -> Result<(Items, Summary)> {
         let syn = d.syntax.as_ref().expect("annotated");
         let (mut n, mut s, mut s2) = (0, 0, 0);
         for &(a0, b0) in &d.sents {
-            let (a0, b0) = (a0 as usize, b0 as usize);
-            let heads: Vec<usize> = (a0..b0).map(|i| syn.heads[i] as usize - a0).collect();
-            let labels: Vec<&str> = (a0..b0)
-                .map(|i| {
-                    if syn.heads[i] as usize == i {
-                        "root"
-                    } else {
-                        pipe.label(syn.labels[i])
-                    }
-                })
-                .collect();
-            let xpos: Vec<&str> = (a0..b0).map(|i| pipe.xpos(syn.tags[i])).collect();
-            let dep = tree_depth(&to_spacy(&heads, &labels, &xpos)) as u64;
+            let heads = pipe.sentence_heads(&d, a0 as usize, b0 as usize, cx.tree_style);
+            let dep = tree_depth(&heads) as u64;
             n += 1;
             s += dep;
             s2 += dep * dep;

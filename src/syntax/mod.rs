@@ -110,6 +110,37 @@ impl Pipeline {
         doc.syntax = Some(syn);
     }
 
+    /// Heads of sentence `[a, b)` of a parsed document, as indices within
+    /// the sentence, in the given tree style.
+    pub fn sentence_heads(
+        &self,
+        doc: &Doc,
+        a: usize,
+        b: usize,
+        style: tree::TreeStyle,
+    ) -> Vec<usize> {
+        let Some(syn) = &doc.syntax else {
+            return (0..b - a).collect();
+        };
+        let heads: Vec<usize> = (a..b).map(|i| syn.heads[i] as usize - a).collect();
+        match style {
+            tree::TreeStyle::Ud => heads,
+            tree::TreeStyle::Spacy => {
+                let labels: Vec<&str> = (a..b)
+                    .map(|i| {
+                        if syn.heads[i] as usize == i {
+                            "root"
+                        } else {
+                            self.label(syn.labels[i])
+                        }
+                    })
+                    .collect();
+                let xpos: Vec<&str> = (a..b).map(|i| self.xpos(syn.tags[i])).collect();
+                tree::to_spacy(&heads, &labels, &xpos)
+            }
+        }
+    }
+
     /// XPOS string of a tag class.
     pub fn xpos(&self, t: u16) -> &str {
         self.tagger.xpos(t)

@@ -77,13 +77,17 @@ fn base(label: &str) -> &str {
 /// `pobj`), possessive `'s` excepted.
 pub fn to_spacy(heads: &[usize], labels: &[&str], xpos: &[&str]) -> Vec<usize> {
     let n = heads.len();
+    let is_case = |a: usize| base(labels[a]) == "case" && xpos[a] != "POS" && heads[a] != a;
+    // the first case marker of each nominal takes over (linear, not per pair)
+    let mut first = vec![usize::MAX; n];
+    for a in (0..n).rev() {
+        if is_case(a) && heads[a] < n {
+            first[heads[a]] = a;
+        }
+    }
     let mut h = heads.to_vec();
     for a in 0..n {
-        if base(labels[a]) != "case" || xpos[a] == "POS" || h[a] == a {
-            continue;
-        }
-        // only the first case marker of the nominal takes over
-        if (0..a).any(|k| heads[k] == heads[a] && base(labels[k]) == "case" && xpos[k] != "POS") {
+        if !is_case(a) || heads[a] >= n || first[heads[a]] != a || h[a] == a {
             continue;
         }
         let obj = h[a];

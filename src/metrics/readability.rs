@@ -108,14 +108,57 @@ impl Counts {
         };
         if text.is_ascii() {
             let b = text.as_bytes();
-            for (i, &c) in b.iter().enumerate() {
-                let kept = c == b'\'' && contraction_apostrophe(&text[i + 1..]);
-                if c.is_ascii_alphanumeric() || c == b'_' || kept {
-                    word.push(c.to_ascii_lowercase() as char);
-                } else if is_space(c as char) {
+            let n = b.len();
+            let mut i = 0;
+            let mut low = [0u8; 32];
+            while i < n {
+                // one whitespace-delimited chunk at a time
+                let start = i;
+                while i < n && !is_space(b[i] as char) {
+                    i += 1;
+                }
+                let chunk = &b[start..i];
+                // fast path: letters, then at most one punctuation mark
+                let (body, tail) = match chunk.last() {
+                    Some(&c)
+                        if chunk.len() > 1
+                            && matches!(c, b'.' | b',' | b'!' | b'?' | b';' | b':') =>
+                    {
+                        (&chunk[..chunk.len() - 1], Some(c))
+                    }
+                    _ => (chunk, None),
+                };
+                if !body.is_empty()
+                    && body.len() <= low.len()
+                    && body.iter().all(u8::is_ascii_alphabetic)
+                {
+                    for (k, &c) in body.iter().enumerate() {
+                        low[k] = c.to_ascii_lowercase();
+                    }
+                    let w = std::str::from_utf8(&low[..body.len()]).expect("ASCII");
+                    self.words += 1;
+                    self.syllables += syl.count(w) as u64;
+                    scan.step(body[0] as char, false, self);
+                    if let Some(t) = tail {
+                        scan.step(t as char, false, self);
+                    }
+                } else {
+                    for (k, &c) in chunk.iter().enumerate() {
+                        let kept = c == b'\'' && contraction_apostrophe(&text[start + k + 1..]);
+                        if c.is_ascii_alphanumeric() || c == b'_' || kept {
+                            word.push(c.to_ascii_lowercase() as char);
+                        }
+                        scan.step(c as char, kept, self);
+                    }
                     flush_word(&mut word, self);
                 }
-                scan.step(c as char, kept, self);
+                // the whitespace run after the chunk acts once
+                if i < n {
+                    scan.step(b[i] as char, false, self);
+                    while i < n && is_space(b[i] as char) {
+                        i += 1;
+                    }
+                }
             }
         } else {
             for (i, c) in text.char_indices() {
@@ -195,6 +238,29 @@ mod tests {
         assert_eq!(c.words, 6);
         // chunks that are only punctuation are no words
         assert_eq!(counts(&["a - b -- c ."]).words, 3);
+    }
+
+    #[test]
+    fn matches_textstat_on_tricky_text() {
+        // (sentences, words, syllables) from textstat 0.7.13 on the same strings
+        let cases = [
+            (
+                "Hello, world. It's 3.5 p.m. (e.g. now)! Don't stop; U.S.A. rocks?! Yes.",
+                (1, 12, 16),
+            ),
+            (
+                "pick the red block... and put it DOWN: then say 'ok'",
+                (2, 11, 12),
+            ),
+            (
+                "A b. C d e. F g h i. well-known  co-operation\tend",
+                (3, 12, 17),
+            ),
+        ];
+        for (text, want) in cases {
+            let c = counts(&[text]);
+            assert_eq!((c.sentences(), c.words, c.syllables), want, "{text}");
+        }
     }
 
     #[test]

@@ -142,6 +142,21 @@ fn tokenize_chunk(text: &str, start: usize, end: usize, out: &mut Vec<Token>) {
         push(out, start, end, kind);
         return;
     }
+    // fast path: an ASCII word and one trailing mark ("block," "it.")
+    let b = chunk.as_bytes();
+    if b.len() > 1
+        && matches!(b[b.len() - 1], b'.' | b',' | b'!' | b'?' | b';' | b':')
+        && b[..b.len() - 1].iter().all(u8::is_ascii_alphabetic)
+    {
+        let body = &chunk[..chunk.len() - 1];
+        if b[b.len() - 1] == b'.' && is_abbreviation(body) {
+            push(out, start, end, TokenKind::Word);
+        } else {
+            push(out, start, end - 1, TokenKind::Word);
+            push(out, end - 1, end, TokenKind::Punct);
+        }
+        return;
+    }
     if let Some(p) = find_url(chunk) {
         let url_start = start + p;
         let mut url_end = end;
@@ -256,8 +271,7 @@ fn words(text: &str, start: usize, end: usize, out: &mut Vec<Token>) {
 }
 
 fn is_abbreviation(seg: &str) -> bool {
-    let lower = seg.to_lowercase();
-    if ABBREVIATIONS.contains(&lower.as_str()) {
+    if ABBREVIATIONS.iter().any(|a| a.eq_ignore_ascii_case(seg)) {
         return true;
     }
     let mut chars = seg.chars();

@@ -52,7 +52,7 @@ impl Settings {
 /// Items per parallel chunk.
 const CHUNK_ITEMS: usize = 16384;
 /// Bytes of text per parallel chunk (whichever limit comes first).
-const CHUNK_BYTES: usize = 1 << 19;
+const CHUNK_BYTES: usize = 4 << 20;
 /// Chunks being analysed at once while the reader goes on.
 const MAX_IN_FLIGHT: usize = 4;
 

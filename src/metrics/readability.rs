@@ -106,69 +106,84 @@ impl Counts {
                 word.clear();
             }
         };
-        if text.is_ascii() {
-            let b = text.as_bytes();
-            let n = b.len();
-            let mut i = 0;
-            let mut low = [0u8; 32];
-            while i < n {
-                // one whitespace-delimited chunk at a time
-                let start = i;
-                while i < n && !is_space(b[i] as char) {
-                    i += 1;
-                }
-                let chunk = &b[start..i];
-                // fast path: letters, then at most one punctuation mark
-                let (body, tail) = match chunk.last() {
-                    Some(&c)
-                        if chunk.len() > 1
-                            && matches!(c, b'.' | b',' | b'!' | b'?' | b';' | b':') =>
-                    {
-                        (&chunk[..chunk.len() - 1], Some(c))
-                    }
-                    _ => (chunk, None),
-                };
-                if !body.is_empty()
-                    && body.len() <= low.len()
-                    && body.iter().all(u8::is_ascii_alphabetic)
-                {
-                    for (k, &c) in body.iter().enumerate() {
-                        low[k] = c.to_ascii_lowercase();
-                    }
-                    let w = std::str::from_utf8(&low[..body.len()]).expect("ASCII");
-                    self.words += 1;
-                    self.syllables += syl.count(w) as u64;
-                    scan.step(body[0] as char, false, self);
-                    if let Some(t) = tail {
-                        scan.step(t as char, false, self);
-                    }
-                } else {
-                    for (k, &c) in chunk.iter().enumerate() {
-                        let kept = c == b'\'' && contraction_apostrophe(&text[start + k + 1..]);
-                        if c.is_ascii_alphanumeric() || c == b'_' || kept {
-                            word.push(c.to_ascii_lowercase() as char);
-                        }
-                        scan.step(c as char, kept, self);
-                    }
-                    flush_word(&mut word, self);
-                }
-                // the whitespace run after the chunk acts once
-                if i < n {
-                    scan.step(b[i] as char, false, self);
-                    while i < n && is_space(b[i] as char) {
-                        i += 1;
-                    }
-                }
+        let b = text.as_bytes();
+        let n = b.len();
+        let mut i = 0;
+        let mut low = [0u8; 32];
+        // (is the character at byte i whitespace, its length)
+        let char_at = |i: usize| -> (bool, usize) {
+            if b[i] < 0x80 {
+                (is_space(b[i] as char), 1)
+            } else {
+                let c = text[i..].chars().next().expect("char boundary");
+                (is_space(c), c.len_utf8())
             }
-        } else {
-            for (i, c) in text.char_indices() {
-                let kept = c == '\'' && contraction_apostrophe(&text[i + 1..]);
-                if is_word_char(c) || kept {
-                    word.extend(c.to_lowercase());
-                } else if is_space(c) {
-                    flush_word(&mut word, self);
+        };
+        while i < n {
+            // one whitespace-delimited chunk at a time
+            let start = i;
+            while i < n {
+                let (space, len) = char_at(i);
+                if space {
+                    break;
                 }
-                scan.step(c, kept, self);
+                i += len;
+            }
+            let chunk = &text[start..i];
+            let cb = chunk.as_bytes();
+            // fast path: ASCII letters, then at most one punctuation mark
+            let (body, tail) = match cb.last() {
+                Some(&c)
+                    if cb.len() > 1 && matches!(c, b'.' | b',' | b'!' | b'?' | b';' | b':') =>
+                {
+                    (&cb[..cb.len() - 1], Some(c))
+                }
+                _ => (cb, None),
+            };
+            if !body.is_empty()
+                && body.len() <= low.len()
+                && body.iter().all(u8::is_ascii_alphabetic)
+            {
+                for (k, &c) in body.iter().enumerate() {
+                    low[k] = c.to_ascii_lowercase();
+                }
+                let w = std::str::from_utf8(&low[..body.len()]).expect("ASCII");
+                self.words += 1;
+                self.syllables += syl.count(w) as u64;
+                scan.step(body[0] as char, false, self);
+                if let Some(t) = tail {
+                    scan.step(t as char, false, self);
+                }
+            } else if chunk.is_ascii() {
+                for (k, &c) in cb.iter().enumerate() {
+                    let kept = c == b'\'' && contraction_apostrophe(&text[start + k + 1..]);
+                    if c.is_ascii_alphanumeric() || c == b'_' || kept {
+                        word.push(c.to_ascii_lowercase() as char);
+                    }
+                    scan.step(c as char, kept, self);
+                }
+                flush_word(&mut word, self);
+            } else {
+                for (k, c) in chunk.char_indices() {
+                    let kept = c == '\'' && contraction_apostrophe(&text[start + k + 1..]);
+                    if is_word_char(c) || kept {
+                        word.extend(c.to_lowercase());
+                    }
+                    scan.step(c, kept, self);
+                }
+                flush_word(&mut word, self);
+            }
+            // the whitespace run after the chunk acts once
+            if i < n {
+                let c = text[i..].chars().next().expect("in bounds");
+                scan.step(c, false, self);
+                while i < n {
+                    let (space, len) = char_at(i);
+                    if !space {
+                        break;
+                    }
+                    i += len;
+                }
             }
         }
         flush_word(&mut word, self);

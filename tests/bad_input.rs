@@ -187,3 +187,71 @@ fn usage_errors_exit_2() {
     let (code, _) = fails("x.txt", &["--format", "docx"]);
     assert_eq!(code, 2);
 }
+
+#[test]
+fn locations_survive_leading_blank_lines_and_crlf() {
+    let d = tempfile::tempdir().unwrap();
+    // leading blank lines do not shift the reported line
+    let p = write(d.path(), "j.json", b"\n\n[\n{\"t\" 1}]");
+    let (code, err) = fails(&format!("{}#t", p.display()), &[]);
+    assert_eq!(code, 2);
+    assert!(one_line(&err).contains("j.json:4"), "{err}");
+    // the limit counts the line, not its CRLF ending
+    let c = write(d.path(), "crlf.txt", b"12345678\r\nabc\r\n");
+    let out = corplex(&[
+        "analyze",
+        "-q",
+        "--json",
+        "--metrics",
+        "types",
+        "--max-record-bytes",
+        "8",
+        c.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // invalid UTF-8 in a CSV names the line
+    let csv = write(d.path(), "bad8.csv", b"id,text\n1,ok\n2,bad \xff here\n");
+    let (code, err) = fails(csv.to_str().unwrap(), &[]);
+    assert_eq!(code, 2);
+    assert!(
+        one_line(&err).contains("bad8.csv:3") && err.contains("invalid UTF-8"),
+        "{err}"
+    );
+}
+
+#[test]
+fn oversized_tfrecord_records_are_skippable_and_never_panic() {
+    let rt1 = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/tfrecord/rt1_like.tfrecord"
+    );
+    // every record is over a 100-byte limit: an error, or skipped with --skip-bad
+    let (code, err) = fails(rt1, &["--max-record-bytes", "100"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("longer than the limit"), "{err}");
+    let out = corplex(&[
+        "analyze",
+        "-q",
+        "--skip-bad",
+        "--max-record-bytes",
+        "100",
+        rt1,
+    ]);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    assert_eq!(out.status.code(), Some(2), "all records skipped: no items");
+    // a header announcing 2^64-4 bytes with a valid CRC
+    let d = tempfile::tempdir().unwrap();
+    let len = (u64::MAX - 3).to_le_bytes();
+    let mut rec = len.to_vec();
+    rec.extend_from_slice(&corplex::corpus::tfrecord::masked_crc(&len).to_le_bytes());
+    let p = write(d.path(), "huge.tfrecord", &rec);
+    let (code, err) = fails(
+        p.to_str().unwrap(),
+        &["--max-record-bytes", "18446744073709551615"],
+    );
+    assert_eq!(code, 2, "{err}");
+}

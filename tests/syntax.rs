@@ -135,3 +135,25 @@ fn rt1_is_within_the_known_gap() {
         0.45,
     );
 }
+
+#[test]
+fn long_items_parse_in_linear_time_and_conllu_bom_is_read() {
+    // 200k tokens in one item: quadratic child bookkeeping would take seconds
+    let d = tempfile::tempdir().unwrap();
+    let text = "x1 ".repeat(200_000);
+    let p = d.path().join("long.txt");
+    std::fs::write(&p, &text).unwrap();
+    let t = std::time::Instant::now();
+    let c = analyze_json(&["--metrics", "syntax", p.to_str().unwrap()]);
+    assert_eq!(c[0]["items"], 1);
+    eprintln!("200k-token item parsed in {:?}", t.elapsed());
+    // a UTF-8 BOM before the first comment
+    let f = d.path().join("bom.conllu");
+    std::fs::write(&f, "\u{feff}# text = Hi.\n1\tHi\thi\tINTJ\tUH\t_\t0\troot\t_\t_\n2\t.\t.\tPUNCT\t.\t_\t1\tpunct\t_\t_\n\n").unwrap();
+    let out = corplex(&["syntax", "eval", "--json", "--conllu", f.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

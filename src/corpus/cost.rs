@@ -68,7 +68,11 @@ pub fn read(
     let v: Value = serde_json::from_reader(r).map_err(|e| {
         Error::input(
             loc.at_line(e.line() as u64),
-            format!("malformed JSON at column {}: {e}", e.column()),
+            format!(
+                "malformed JSON at column {}: {}",
+                e.column(),
+                crate::corpus::json::strip_position(&e)
+            ),
         )
     })?;
     let Some(obj) = v.as_object() else {

@@ -76,7 +76,7 @@ pub fn parse_line(text: &str, at: &Location) -> Result<Value> {
 }
 
 /// serde_json's message without its " at line L column C" tail.
-fn strip_position(e: &serde_json::Error) -> String {
+pub fn strip_position(e: &serde_json::Error) -> String {
     let s = e.to_string();
     match s.rfind(" at line ") {
         Some(p) => s[..p].to_string(),
@@ -134,8 +134,10 @@ pub fn stream_array<R: Read>(
     })
 }
 
-/// The first non-whitespace byte of a buffered reader (after a BOM), not consumed.
+/// The first non-whitespace byte of a buffered reader (after a BOM).
 pub fn peek_start<R: BufRead>(r: &mut R, path: &Path) -> Result<Option<u8>> {
+    // Only a BOM is consumed, so parsers still count every line; a buffer
+    // holding nothing but whitespace (256 KiB of it) is skipped.
     loop {
         let buf = r.fill_buf().map_err(|e| Error::io(path, e))?;
         if buf.is_empty() {
@@ -147,11 +149,7 @@ pub fn peek_start<R: BufRead>(r: &mut R, path: &Path) -> Result<Option<u8>> {
             continue;
         }
         match buf.iter().position(|b| !b.is_ascii_whitespace()) {
-            Some(i) => {
-                let b = buf[i];
-                r.consume(i);
-                return Ok(Some(b));
-            }
+            Some(i) => return Ok(Some(buf[i])),
             None => {
                 let n = buf.len();
                 r.consume(n);

@@ -341,6 +341,10 @@ pub fn read_line_bounded<R: BufRead>(
     loop {
         let avail = r.fill_buf()?;
         if avail.is_empty() {
+            if buf.len() > max {
+                fits = false;
+                buf.clear();
+            }
             return Ok(if any { Some(fits) } else { None });
         }
         any = true;
@@ -349,7 +353,8 @@ pub fn read_line_bounded<R: BufRead>(
             None => (avail, None),
         };
         if fits {
-            if buf.len() + chunk.len() > max {
+            // one byte of slack for the '\r' of a CRLF line end
+            if buf.len() + chunk.len() > max.saturating_add(1) {
                 fits = false;
                 buf.clear();
             } else {
@@ -361,6 +366,10 @@ pub fn read_line_bounded<R: BufRead>(
         if done.is_some() {
             if buf.last() == Some(&b'\r') {
                 buf.pop();
+            }
+            if buf.len() > max {
+                fits = false;
+                buf.clear();
             }
             return Ok(Some(fits));
         }

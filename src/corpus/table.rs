@@ -44,7 +44,16 @@ fn pick_column(names: &[String], field: Option<&str>, loc: &Location) -> Result<
 }
 
 fn polars_err(loc: &Location, e: PolarsError) -> Error {
-    Error::input(loc.clone(), format!("cannot read the table: {e}"))
+    // polars' messages run over several lines of advice: keep the first
+    let msg = e.to_string();
+    let first = msg
+        .lines()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("unknown error");
+    Error::input(
+        loc.clone(),
+        format!("cannot read the table: {}", first.trim()),
+    )
 }
 
 fn emit_column(
@@ -96,6 +105,21 @@ pub fn read_delimited(
     if head.is_empty() {
         return Ok(());
     }
+    // name the line of invalid UTF-8 (polars would only say that there is some)
+    let strict = ReadOptions {
+        skip_bad: false,
+        max_record_bytes: usize::MAX,
+        ..opts.clone()
+    };
+    let mut scratch = ReadReport::default();
+    crate::corpus::for_each_line(
+        &mut std::io::BufReader::new(open_file(path)?),
+        path,
+        &Location::file(path),
+        &strict,
+        &mut scratch,
+        |_, _, _| Ok(()),
+    )?;
     let options = |n_rows: Option<usize>| {
         CsvReadOptions::default()
             .with_has_header(true)

@@ -93,8 +93,18 @@ pub fn masked_crc(data: &[u8]) -> u32 {
     c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
-/// Read one record into `buf`; `Ok(false)` at a clean end of file.
-fn next_record<R: Read>(r: &mut R, buf: &mut Vec<u8>, max: usize, loc: &Location) -> Result<bool> {
+/// What [`next_record`] found.
+enum Next {
+    /// A record is in the buffer.
+    Record,
+    /// A well-framed record longer than the limit was skipped.
+    TooLong(u64),
+    /// Clean end of file.
+    End,
+}
+
+/// Read one record into `buf`.
+fn next_record<R: Read>(r: &mut R, buf: &mut Vec<u8>, max: usize, loc: &Location) -> Result<Next> {
     let mut head = [0u8; 12];
     let mut got = 0;
     while got < 12 {
@@ -103,7 +113,7 @@ fn next_record<R: Read>(r: &mut R, buf: &mut Vec<u8>, max: usize, loc: &Location
             .map_err(|e| Error::input(loc.clone(), format!("cannot read: {e}")))?;
         if n == 0 {
             if got == 0 {
-                return Ok(false);
+                return Ok(Next::End);
             }
             return Err(Error::input(loc.clone(), "truncated record header"));
         }
@@ -118,12 +128,26 @@ fn next_record<R: Read>(r: &mut R, buf: &mut Vec<u8>, max: usize, loc: &Location
             "CRC mismatch in the record length (corrupt or not a TFRecord file)",
         ));
     }
-    if len as usize > max {
-        return Err(Error::input(loc.clone(), format!("record of {len} bytes is longer than the limit of {max} bytes (--max-record-bytes)")));
+    let Some(total) = len.checked_add(4) else {
+        return Err(Error::input(loc.clone(), "impossible record length"));
+    };
+    if len > max as u64 {
+        // the framing is intact: step over the record so the next one can be read
+        let skipped = std::io::copy(&mut r.take(total), &mut std::io::sink())
+            .map_err(|e| Error::input(loc.clone(), format!("cannot read: {e}")))?;
+        if skipped < total {
+            return Err(Error::input(loc.clone(), "truncated record"));
+        }
+        return Ok(Next::TooLong(len));
     }
-    buf.resize(len as usize + 4, 0);
-    r.read_exact(buf)
-        .map_err(|_| Error::input(loc.clone(), "truncated record"))?;
+    buf.clear();
+    let read = r
+        .take(total)
+        .read_to_end(buf)
+        .map_err(|e| Error::input(loc.clone(), format!("cannot read: {e}")))?;
+    if (read as u64) < total {
+        return Err(Error::input(loc.clone(), "truncated record"));
+    }
     let data_crc = u32::from_le_bytes(buf[len as usize..].try_into().expect("4 bytes"));
     buf.truncate(len as usize);
     if masked_crc(buf) != data_crc {
@@ -132,7 +156,7 @@ fn next_record<R: Read>(r: &mut R, buf: &mut Vec<u8>, max: usize, loc: &Location
             "CRC mismatch in the record data (corrupt shard)",
         ));
     }
-    Ok(true)
+    Ok(Next::Record)
 }
 
 fn strings(f: &Feature) -> Option<&[Vec<u8>]> {
@@ -158,13 +182,17 @@ pub fn read(
     let mut key: Option<String> = field.map(str::to_string);
     loop {
         let loc = base.at_record(rec + 1);
-        match next_record(&mut r, &mut buf, opts.max_record_bytes, &loc) {
-            Ok(false) => break,
-            Ok(true) => {}
-            // a framing error leaves the stream unaligned: stop
-            Err(e) => return Err(e),
+        // a framing error leaves the stream unaligned: it stops the read
+        match next_record(&mut r, &mut buf, opts.max_record_bytes, &loc)? {
+            Next::End => break,
+            Next::Record => rec += 1,
+            Next::TooLong(len) => {
+                rec += 1;
+                let msg = format!("record of {len} bytes is longer than the limit of {} bytes (--max-record-bytes)", opts.max_record_bytes);
+                bad(report, opts, Error::input(loc, msg))?;
+                continue;
+            }
         }
-        rec += 1;
         let ex = match <Example as prost::Message>::decode(buf.as_slice()) {
             Ok(ex) => ex,
             Err(e) => {
@@ -190,13 +218,15 @@ pub fn read(
                 .map(|(k, _)| k.as_str())
                 .collect();
             names.sort_unstable();
-            return Err(Error::input(
+            let e = Error::input(
                 loc,
                 format!(
                     "no known instruction feature; name one as PATH#KEY (string features: {})",
                     names.join(", ")
                 ),
-            ));
+            );
+            bad(report, opts, e)?;
+            continue;
         };
         let Some(values) = feats.get(k).and_then(strings) else {
             let mut names: Vec<&str> = feats.keys().map(String::as_str).collect();

@@ -102,6 +102,8 @@ impl Entropy {
                 -p * p.ln()
             })
             .sum();
+        // a single type gives -0.0; report 0
+        let h = if h <= 0.0 { 0.0 } else { h };
         match base {
             Base::E => h,
             Base::Two => h / std::f64::consts::LN_2,

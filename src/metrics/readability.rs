@@ -203,11 +203,8 @@ impl Counts {
         self.syllables += o.syllables;
     }
 
-    /// Sentences as textstat counts them (at least 1 once there is text).
+    /// Sentences as textstat counts them: at least 1 (items are never empty).
     pub fn sentences(&self) -> u64 {
-        if self.pieces == 0 && self.words == 0 {
-            return 0;
-        }
         (self.pieces - self.short_pieces).max(1)
     }
 

@@ -47,8 +47,8 @@ pub struct CompareArgs {
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Bootstrap resamples.
-    #[arg(long, default_value_t = 200)]
-    pub bootstrap: usize,
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..))]
+    pub bootstrap: u64,
     /// Bootstrap seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -221,7 +221,11 @@ fn stat(it: &Items, metric: usize, c: &[u32], scratch: &mut Vec<u32>) -> f64 {
                     -p * p.ln()
                 })
                 .sum();
-            h / std::f64::consts::LN_2
+            if h <= 0.0 {
+                0.0
+            } else {
+                h / std::f64::consts::LN_2
+            }
         }
     }
 }
@@ -322,7 +326,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         &spec.name,
         &new_items,
         &new_sum,
-        args.bootstrap,
+        args.bootstrap as usize,
         args.seed,
     )];
     for id in &ids {
@@ -339,7 +343,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         let (mut c, hist, vocab): (Compared, BTreeMap<u32, u64>, Vec<String>) =
             if e.missing(&root).is_none() {
                 let (it, s) = collect_items(&e.resolve(&root)?, &cx)?;
-                let c = with_ci(&e.id, &e.label, &it, &s, args.bootstrap, args.seed);
+                let c = with_ci(&e.id, &e.label, &it, &s, args.bootstrap as usize, args.seed);
                 let vocab = it
                     .tokens
                     .iter()

@@ -123,12 +123,14 @@ pub fn bars(
             }))
             .map_err(&e)?;
     } else {
+        // negative values (a Flesch-Kincaid grade can be) stay visible
+        let bottom = values.iter().copied().fold(0.0f64, f64::min) * 1.15;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 30))
             .margin(20)
             .x_label_area_size(60)
             .y_label_area_size(80)
-            .build_cartesian_2d(x, 0f64..top)
+            .build_cartesian_2d(x, bottom..top)
             .map_err(&e)?;
         chart
             .configure_mesh()

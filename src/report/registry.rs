@@ -53,7 +53,9 @@ impl Registry {
     pub fn load(path: &Path) -> Result<Registry> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let f: File = toml::from_str(&text).map_err(|e| {
-            let line = e.span().map(|s| text[..s.start].lines().count() as u64);
+            let line = e
+                .span()
+                .map(|s| text[..s.start].matches('\n').count() as u64 + 1);
             let loc = Location {
                 line,
                 ..Location::file(path)

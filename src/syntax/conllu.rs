@@ -88,6 +88,11 @@ pub fn read<R: BufRead>(r: R, path: &Path) -> Result<Vec<Sentence>> {
         let loc = base.at_line(lineno);
         let line = line.map_err(|e| Error::input(loc.clone(), format!("cannot read: {e}")))?;
         let line = line.trim_end_matches('\r');
+        let line = if n == 0 {
+            line.trim_start_matches('\u{feff}')
+        } else {
+            line
+        };
         if line.trim().is_empty() {
             if !cur.words.is_empty() {
                 out.push(std::mem::take(&mut cur));

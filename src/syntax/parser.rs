@@ -82,14 +82,14 @@ impl State {
     fn add_arc(&mut self, h: usize, d: usize, l: u16) {
         self.heads[d] = h;
         self.labels[d] = l;
+        // left dependents arrive right to left, right dependents left to
+        // right: `lefts` is kept in decreasing order, `rights` increasing
         if d < h {
-            let v = &mut self.lefts[h];
-            let pos = v.partition_point(|&x| x < d);
-            v.insert(pos, d);
+            debug_assert!(self.lefts[h].last().is_none_or(|&x| x > d));
+            self.lefts[h].push(d);
         } else {
-            let v = &mut self.rights[h];
-            let pos = v.partition_point(|&x| x < d);
-            v.insert(pos, d);
+            debug_assert!(self.rights[h].last().is_none_or(|&x| x < d));
+            self.rights[h].push(d);
         }
     }
     /// (shift, left, right) validity.
@@ -218,9 +218,8 @@ fn features(st: &State, cx: &Ctx, out: &mut Vec<u64>) {
         } else {
             &st.rights[h]
         };
-        if leftside {
-            v.get(k).copied().unwrap_or(NONE)
-        } else if v.len() > k {
+        // the k-th leftmost (lefts, decreasing) or rightmost (rights, increasing)
+        if v.len() > k {
             v[v.len() - 1 - k]
         } else {
             NONE

@@ -1,9 +1,8 @@
 //! Sentence splitter over tokens.
 //!
 //! A sentence ends
-//! - at a blank line (paragraph break); a single line break does not end a
-//!   sentence by itself, as in spaCy's segmentation of web text (lists and
-//!   code lines stay with their neighbours unless punctuation ends them);
+//! - at a blank line (paragraph break), and at a single line break unless the
+//!   next line runs on in lowercase (a wrapped sentence);
 //! - after terminal punctuation (`.`, `!`, `?`, `...`, `…`) and any closing
 //!   quotes or brackets glued to it, when whitespace follows and the next
 //!   token does not start with a lowercase letter;

@@ -240,6 +240,13 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             m.label, m.id, m.reason
         );
     }
+    if results.is_empty() {
+        return Err(crate::error::Error::Usage(format!(
+            "none of the {} registered corpora is present under the data root {} (set --data or CORPLEX_DATA)",
+            missing.len(),
+            root.display()
+        )));
+    }
     let mut rows = Vec::new();
     let profiles_dir = args.out.join("profiles");
     for (e, r) in &results {

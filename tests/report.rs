@@ -257,3 +257,26 @@ fn compare_against_raw_and_profile_references() {
         String::from_utf8_lossy(&out.stdout)
     );
 }
+
+#[test]
+fn report_without_any_corpus_is_an_error() {
+    let d = tempfile::tempdir().unwrap();
+    let out = corplex(&[
+        "report",
+        "-q",
+        "--data",
+        d.path().to_str().unwrap(),
+        "--out",
+        d.path().join("r").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("none of the") && err.contains("registered corpora is present"),
+        "{err}"
+    );
+    assert!(
+        err.contains("Lima (lima) is registered but absent"),
+        "{err}"
+    );
+}

@@ -77,14 +77,19 @@ pub struct CorpusResult {
 pub fn accumulate<I: IntoParallelIterator<Item = String>>(texts: I, cx: &Context) -> Accumulator {
     texts
         .into_par_iter()
-        .fold(Accumulator::default, |mut acc, text| {
-            let mut doc = Doc::new(text);
-            if let Some(p) = cx.pipeline {
-                p.annotate(&mut doc);
-            }
-            acc.add(&doc, cx);
-            acc
-        })
+        .fold(
+            || (Accumulator::default(), Doc::default()),
+            |(mut acc, mut doc), text| {
+                // one Doc per worker split, its buffers reused item after item
+                doc.reset(text);
+                if let Some(p) = cx.pipeline {
+                    p.annotate(&mut doc);
+                }
+                acc.add(&doc, cx);
+                (acc, doc)
+            },
+        )
+        .map(|(acc, _)| acc)
         .reduce(Accumulator::default, |mut a, b| {
             a.merge(b);
             a

@@ -95,6 +95,14 @@ impl Doc {
         }
     }
 
+    /// Refill this document with a new text, reusing its buffers.
+    pub fn reset(&mut self, text: String) {
+        self.text = text;
+        tokenize::tokenize_into(&self.text, &mut self.tokens);
+        sentences::split_into(&self.text, &self.tokens, &mut self.sents);
+        self.syntax = None;
+    }
+
     /// The text of token `i`.
     #[inline]
     pub fn token_text(&self, i: usize) -> &str {

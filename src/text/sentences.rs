@@ -19,6 +19,13 @@ use crate::text::chars::{is_closer, is_terminal};
 /// `text`) as token ranges `[start, end)`.
 pub fn split(text: &str, tokens: &[Token]) -> Vec<(u32, u32)> {
     let mut out = Vec::new();
+    split_into(text, tokens, &mut out);
+    out
+}
+
+/// [`split`] into a reused buffer (cleared first).
+pub fn split_into(text: &str, tokens: &[Token], out: &mut Vec<(u32, u32)>) {
+    out.clear();
     let n = tokens.len();
     let tok = |i: usize| &text[tokens[i].start as usize..tokens[i].end as usize];
     let mut start = 0usize;
@@ -61,7 +68,6 @@ pub fn split(text: &str, tokens: &[Token]) -> Vec<(u32, u32)> {
         }
         i = last + 1;
     }
-    out
 }
 
 #[cfg(test)]

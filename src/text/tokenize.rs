@@ -29,7 +29,14 @@ const CLITICS: &[&str] = &["s", "re", "ve", "ll", "d", "m"];
 /// Tokenize `text` into byte spans. Every non-whitespace character belongs
 /// to exactly one token.
 pub fn tokenize(text: &str) -> Vec<Token> {
-    let mut out: Vec<Token> = Vec::with_capacity(text.len() / 4 + 1);
+    let mut out = Vec::with_capacity(text.len() / 4 + 1);
+    tokenize_into(text, &mut out);
+    out
+}
+
+/// [`tokenize`] into a reused buffer (cleared first).
+pub fn tokenize_into(text: &str, out: &mut Vec<Token>) {
+    out.clear();
     let mut pos = 0usize;
     let bytes_len = text.len();
     while pos < bytes_len {
@@ -65,10 +72,9 @@ pub fn tokenize(text: &str) -> Vec<Token> {
             }
             chunk_end += c.len_utf8();
         }
-        tokenize_chunk(text, chunk_start, chunk_end, &mut out);
+        tokenize_chunk(text, chunk_start, chunk_end, out);
         pos = chunk_end;
     }
-    out
 }
 
 fn push(out: &mut Vec<Token>, start: usize, end: usize, kind: TokenKind) {

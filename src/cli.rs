@@ -24,7 +24,7 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Measure corpora: Flesch–Kincaid grade, word types, sentence lengths.
+    /// Measure corpora: Flesch–Kincaid grade, word types, sentence lengths, tree depth, POS-family entropy.
     Analyze(AnalyzeArgs),
     /// Build the syllable table from the CMU Pronouncing Dictionary.
     Syllables {
@@ -42,7 +42,7 @@ pub enum Command {
     Report(crate::report::ReportArgs),
     /// Put a new dataset beside the reference corpora (bootstrap intervals, depth test, vocabulary overlap).
     Compare(crate::report::compare::CompareArgs),
-    /// Benchmark `analyze` against the peer (textstat) in the same run.
+    /// Benchmark `analyze` against a peer (textstat or spaCy) timed in the same run.
     Bench(crate::bench::BenchArgs),
 }
 

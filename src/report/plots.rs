@@ -61,6 +61,35 @@ fn label_at(labels: &[String], x: f64) -> String {
     }
 }
 
+/// A chart with the common frame: caption, margins, corpus labels on a
+/// -0.5..n-0.5 x axis, the given y range and description, mesh drawn.
+macro_rules! framed_chart {
+    ($root:expr, $title:expr, $labels:expr, $y:expr, $y_desc:expr, $e:expr $(, $y_fmt:expr)?) => {{
+        let n = $labels.len().max(1);
+        let mut chart = ChartBuilder::on($root)
+            .caption($title, ("sans-serif", 30))
+            .margin(20)
+            .x_label_area_size(60)
+            .y_label_area_size(80)
+            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), $y)
+            .map_err($e)?;
+        let label_fmt = |v: &f64| label_at($labels, *v);
+        {
+            let mut mesh = chart.configure_mesh();
+            mesh.disable_x_mesh()
+                .x_labels(n)
+                .x_label_formatter(&label_fmt)
+                .x_label_style(("sans-serif", label_size($labels)))
+                .y_desc($y_desc)
+                .y_label_style(("sans-serif", 16))
+                .axis_desc_style(("sans-serif", 18));
+            $( mesh.y_label_formatter($y_fmt); )?
+            mesh.draw().map_err($e)?;
+        }
+        chart
+    }};
+}
+
 /// Bars, one per corpus, with optional ± error bars and a log y axis.
 pub fn bars(
     path: &Path,
@@ -75,7 +104,6 @@ pub fn bars(
     let e = err(path);
     let root = BitMapBackend::new(path, (W, H)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    let n = labels.len().max(1);
     let top = values
         .iter()
         .zip(errors.unwrap_or(&vec![0.0; values.len()]))
@@ -83,28 +111,16 @@ pub fn bars(
         .fold(0.0f64, f64::max)
         * 1.15
         + 1e-9;
-    let x = -0.5f64..(n as f64 - 0.5);
-    let label_fmt = |v: &f64| label_at(labels, *v);
     if log {
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 30))
-            .margin(20)
-            .x_label_area_size(60)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x, (1f64..top.max(10.0) * 2.0).log_scale())
-            .map_err(&e)?;
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_labels(n)
-            .x_label_formatter(&label_fmt)
-            .x_label_style(("sans-serif", label_size(labels)))
-            .y_label_formatter(&|v: &f64| format!("{v:.0}"))
-            .y_desc(y_desc)
-            .y_label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .draw()
-            .map_err(&e)?;
+        let mut chart = framed_chart!(
+            &root,
+            title,
+            labels,
+            (1f64..top.max(10.0) * 2.0).log_scale(),
+            y_desc,
+            &e,
+            &|v: &f64| format!("{v:.0}")
+        );
         chart
             .draw_series(values.iter().enumerate().map(|(i, &v)| {
                 Rectangle::new(
@@ -125,24 +141,7 @@ pub fn bars(
     } else {
         // negative values (a Flesch-Kincaid grade can be) stay visible
         let bottom = values.iter().copied().fold(0.0f64, f64::min) * 1.15;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 30))
-            .margin(20)
-            .x_label_area_size(60)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x, bottom..top)
-            .map_err(&e)?;
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_labels(n)
-            .x_label_formatter(&label_fmt)
-            .x_label_style(("sans-serif", label_size(labels)))
-            .y_desc(y_desc)
-            .y_label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .draw()
-            .map_err(&e)?;
+        let mut chart = framed_chart!(&root, title, labels, bottom..top, y_desc, &e);
         chart
             .draw_series(values.iter().enumerate().map(|(i, &v)| {
                 Rectangle::new(
@@ -184,32 +183,13 @@ pub fn grouped_bars(
     let e = err(path);
     let root = BitMapBackend::new(path, (W, H)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    let n = labels.len().max(1);
     let top = series
         .iter()
         .flat_map(|(_, v)| v.iter().copied())
         .fold(0.0f64, f64::max)
         * 1.2
         + 1e-9;
-    let label_fmt = |v: &f64| label_at(labels, *v);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 30))
-        .margin(20)
-        .x_label_area_size(60)
-        .y_label_area_size(80)
-        .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), 0f64..top)
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(n)
-        .x_label_formatter(&label_fmt)
-        .x_label_style(("sans-serif", label_size(labels)))
-        .y_desc(y_desc)
-        .y_label_style(("sans-serif", 16))
-        .axis_desc_style(("sans-serif", 18))
-        .draw()
-        .map_err(&e)?;
+    let mut chart = framed_chart!(&root, title, labels, 0f64..top, y_desc, &e);
     let k = series.len().max(1) as f64;
     let w = 0.8 / k;
     for (si, (name, vals)) in series.iter().enumerate() {
@@ -246,7 +226,6 @@ pub fn depth_boxes(
     let e = err(path);
     let root = BitMapBackend::new(path, (W, H)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    let n = labels.len().max(1);
     let quartiles: Vec<Option<Quartiles>> = hists
         .iter()
         .map(|h| {
@@ -264,25 +243,7 @@ pub fn depth_boxes(
         .map(|q| q.values()[4])
         .fold(1.0f32, f32::max)
         + 1.0;
-    let label_fmt = |v: &f64| label_at(labels, *v);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 30))
-        .margin(20)
-        .x_label_area_size(60)
-        .y_label_area_size(80)
-        .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), 0f32..top)
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(n)
-        .x_label_formatter(&label_fmt)
-        .x_label_style(("sans-serif", label_size(labels)))
-        .y_desc("tree depth (nodes)")
-        .y_label_style(("sans-serif", 16))
-        .axis_desc_style(("sans-serif", 18))
-        .draw()
-        .map_err(&e)?;
+    let mut chart = framed_chart!(&root, title, labels, 0f32..top, "tree depth (nodes)", &e);
     for (i, q) in quartiles.iter().enumerate() {
         let Some(q) = q else { continue };
         let color = PALETTE[i % PALETTE.len()];

@@ -55,6 +55,9 @@ pub enum Peer {
     Textstat,
     /// spaCy's pipeline (`nlp.pipe`), best of 1 and 2 processes.
     Spacy,
+    /// PyTorch + transformers GPT-2: training tokens/s (tiny, small) and
+    /// planning latency (small); `--python` must have torch + transformers.
+    Torch,
 }
 
 /// One corpus's timings.
@@ -159,6 +162,10 @@ fn spacy_peer(py: &Path, peers: &Path, name: &str, spec: &str) -> Result<(f64, f
 
 /// Run the benchmark and print a table.
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if args.peer == Peer::Torch {
+        crate::lm::bench::run(args.python.as_deref(), args.out.as_deref())?;
+        return Ok(());
+    }
     let specs = if args.specs.is_empty() {
         default_specs(&data_root(args.data.as_deref()))
     } else {
@@ -167,7 +174,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let opts = ReadOptions::default();
     let groups: Groups = match args.peer {
         Peer::Textstat => "readability,types,lengths".parse()?,
-        Peer::Spacy => Groups::default(),
+        Peer::Spacy | Peer::Torch => Groups::default(),
     };
     let settings = Settings {
         groups,
@@ -216,7 +223,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     println!("threads: {}", rayon::current_num_threads());
     let peer_name = match args.peer {
         Peer::Textstat => "textstat_w/s",
-        Peer::Spacy => "spacy_w/s",
+        Peer::Spacy | Peer::Torch => "spacy_w/s",
     };
     println!(
         "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>9} {:>9}",

@@ -44,6 +44,10 @@ pub enum Command {
     Compare(crate::report::compare::CompareArgs),
     /// Benchmark `analyze` against a peer (textstat or spaCy) timed in the same run.
     Bench(crate::bench::BenchArgs),
+    /// Train (or fine-tune) a GPT-2 planner on command-steps data.
+    Train(crate::lm::commands::TrainArgs),
+    /// Plan steps for a command with a trained GPT-2 planner.
+    Plan(crate::lm::commands::PlanArgs),
 }
 
 /// `corplex syllables ...`
@@ -195,5 +199,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Report(args) => crate::report::run(&args),
         Command::Compare(args) => crate::report::compare::run(&args),
         Command::Syntax { action } => crate::syntax::commands::run(&action),
+        Command::Train(args) => crate::lm::commands::run_train(&args),
+        Command::Plan(args) => crate::lm::commands::run_plan(&args),
     }
 }

@@ -1,9 +1,48 @@
-//! Language models: GPT-2 planning (training, sampling, plan parsing) and a
-//! transformer POS backend, on candle.
+//! Language models on candle: GPT-2 planning and a transformer POS backend.
+//!
+//! The stages, in order: [`tokenizer`] (byte-level BPE with the study's
+//! special tokens) → [`data`] (COST records → training text → ids, split,
+//! batches) → [`gpt2`] (the model, one file) → [`train`] (the loop, one
+//! file) → [`model_dir`] (Hugging Face folder layout) → [`sample`] (KV-cache
+//! sampling, the [`sample::Planner`]) → [`commands`] (`train`, `plan`).
 //!
 //! [`Generator`] is the seam that `plan`, `evaluate --model` and `serve`
 //! share: anything that turns prompts into completions.
 
 pub mod api;
+pub mod bench;
+pub mod bert;
+pub mod commands;
+pub mod data;
+pub mod gpt2;
+pub mod model_dir;
+pub mod sample;
+pub mod tokenizer;
+pub mod train;
+
+use std::path::Path;
 
 pub use api::{FinishReason, Generation, Generator, Sampling};
+
+use crate::error::Result;
+
+/// Load a trained planner folder as a [`Generator`].
+pub fn load_generator(dir: &Path) -> Result<Box<dyn Generator>> {
+    Ok(Box::new(sample::Planner::load(dir)?))
+}
+
+/// A progress bar on a terminal, hidden otherwise (or when `quiet`).
+pub fn progress(len: u64, quiet: bool) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} steps · {msg} · ETA {eta}",
+        )
+        .expect("template"),
+    );
+    bar
+}

@@ -1,0 +1,356 @@
+//! A BERT token classifier in candle (Hugging Face names and layout) and the
+//! POS backend built on it: `--tagger bert:DIR` loads a local
+//! `BertForTokenClassification` folder (`config.json` with `id2label` PTB
+//! tags, `model.safetensors`, `vocab.txt` or `tokenizer.json`).
+//!
+//! Words are split into WordPiece pieces; each word takes the label of its
+//! first piece (the usual token-classification convention). Sentences longer
+//! than the position table are tagged in windows.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{Device, Tensor, D};
+use serde::Deserialize;
+use tokenizers::models::wordpiece::WordPiece;
+use tokenizers::Tokenizer;
+
+use crate::error::{Error, Result};
+
+type CResult<T> = candle_core::Result<T>;
+
+/// The fields of a BERT `config.json` that the model needs.
+#[derive(Debug, Clone, Deserialize)]
+pub struct BertConfig {
+    /// Vocabulary rows.
+    pub vocab_size: usize,
+    /// Width.
+    pub hidden_size: usize,
+    /// Layers.
+    pub num_hidden_layers: usize,
+    /// Heads.
+    pub num_attention_heads: usize,
+    /// MLP width.
+    pub intermediate_size: usize,
+    /// Position rows.
+    pub max_position_embeddings: usize,
+    /// Segment rows.
+    #[serde(default = "two")]
+    pub type_vocab_size: usize,
+    /// LayerNorm epsilon.
+    #[serde(default = "eps")]
+    pub layer_norm_eps: f64,
+    /// `gelu` (erf) or `gelu_new` (tanh).
+    #[serde(default = "gelu")]
+    pub hidden_act: String,
+    /// Label names by id.
+    #[serde(default)]
+    pub id2label: HashMap<String, String>,
+}
+
+fn two() -> usize {
+    2
+}
+fn eps() -> f64 {
+    1e-12
+}
+fn gelu() -> String {
+    "gelu".into()
+}
+
+struct Linear {
+    w: Tensor,
+    b: Tensor,
+}
+
+impl Linear {
+    /// PyTorch `nn.Linear`: `y = x·Wᵀ + b`, W `[out, in]`.
+    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
+        x.broadcast_matmul(&self.w.t()?)?.broadcast_add(&self.b)
+    }
+}
+
+struct Norm {
+    w: Tensor,
+    b: Tensor,
+    eps: f64,
+}
+
+impl Norm {
+    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        xc.broadcast_div(&(var + self.eps)?.sqrt()?)?
+            .broadcast_mul(&self.w)?
+            .broadcast_add(&self.b)
+    }
+}
+
+struct Layer {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    attn_out: Linear,
+    attn_norm: Norm,
+    inter: Linear,
+    out: Linear,
+    out_norm: Norm,
+}
+
+/// `BertForTokenClassification`.
+pub struct BertTagger {
+    /// Its shape.
+    pub config: BertConfig,
+    word: Tensor,
+    pos: Tensor,
+    typ: Tensor,
+    emb_norm: Norm,
+    layers: Vec<Layer>,
+    classifier: Linear,
+    /// Label names by id.
+    pub labels: Vec<String>,
+}
+
+impl BertTagger {
+    /// Build from HF tensors (`bert.` prefix optional).
+    pub fn from_tensors(config: BertConfig, t: &HashMap<String, Tensor>) -> CResult<BertTagger> {
+        let get = |n: &str| -> CResult<Tensor> {
+            t.get(n)
+                .or_else(|| t.get(&format!("bert.{n}")))
+                .cloned()
+                .ok_or_else(|| candle_core::Error::Msg(format!("missing tensor `{n}`")))
+        };
+        let lin = |p: &str| -> CResult<Linear> {
+            Ok(Linear {
+                w: get(&format!("{p}.weight"))?,
+                b: get(&format!("{p}.bias"))?,
+            })
+        };
+        let norm = |p: &str| -> CResult<Norm> {
+            Ok(Norm {
+                w: get(&format!("{p}.weight"))?,
+                b: get(&format!("{p}.bias"))?,
+                eps: config.layer_norm_eps,
+            })
+        };
+        let layers = (0..config.num_hidden_layers)
+            .map(|l| {
+                let p = format!("encoder.layer.{l}");
+                Ok(Layer {
+                    q: lin(&format!("{p}.attention.self.query"))?,
+                    k: lin(&format!("{p}.attention.self.key"))?,
+                    v: lin(&format!("{p}.attention.self.value"))?,
+                    attn_out: lin(&format!("{p}.attention.output.dense"))?,
+                    attn_norm: norm(&format!("{p}.attention.output.LayerNorm"))?,
+                    inter: lin(&format!("{p}.intermediate.dense"))?,
+                    out: lin(&format!("{p}.output.dense"))?,
+                    out_norm: norm(&format!("{p}.output.LayerNorm"))?,
+                })
+            })
+            .collect::<CResult<Vec<_>>>()?;
+        let classifier = lin("classifier")?;
+        let n_labels = classifier.w.dim(0)?;
+        let labels = (0..n_labels)
+            .map(|i| {
+                config
+                    .id2label
+                    .get(&i.to_string())
+                    .cloned()
+                    .unwrap_or_else(|| format!("LABEL_{i}"))
+            })
+            .collect();
+        Ok(BertTagger {
+            word: get("embeddings.word_embeddings.weight")?,
+            pos: get("embeddings.position_embeddings.weight")?,
+            typ: get("embeddings.token_type_embeddings.weight")?,
+            emb_norm: norm("embeddings.LayerNorm")?,
+            layers,
+            classifier,
+            labels,
+            config,
+        })
+    }
+
+    fn act(&self, x: &Tensor) -> CResult<Tensor> {
+        match self.config.hidden_act.as_str() {
+            "gelu_new" | "gelu_pytorch_tanh" => x.gelu(),
+            _ => x.gelu_erf(),
+        }
+    }
+
+    /// Logits `[B, T, labels]` for ids `[B, T]` and a 0/1 attention mask.
+    pub fn forward(&self, ids: &Tensor, mask: &Tensor) -> CResult<Tensor> {
+        let (b, t) = ids.dims2()?;
+        let h = self.config.hidden_size;
+        let nh = self.config.num_attention_heads;
+        let hd = h / nh;
+        let dev = ids.device();
+        let pos = Tensor::arange(0u32, t as u32, dev)?;
+        let x = self
+            .word
+            .index_select(&ids.flatten_all()?, 0)?
+            .reshape((b, t, h))?
+            .broadcast_add(&self.pos.index_select(&pos, 0)?.unsqueeze(0)?)?
+            .broadcast_add(&self.typ.get(0)?)?;
+        let mut x = self.emb_norm.forward(&x)?;
+        // Padding keys get a large negative bias, as transformers does.
+        let bias = ((mask.to_dtype(x.dtype())? - 1.0)? * f32::MAX as f64)?.reshape((b, 1, 1, t))?;
+        for l in &self.layers {
+            let split = |y: Tensor| -> CResult<Tensor> {
+                y.reshape((b, t, nh, hd))?.transpose(1, 2)?.contiguous()
+            };
+            let q = split(l.q.forward(&x)?)?;
+            let k = split(l.k.forward(&x)?)?;
+            let v = split(l.v.forward(&x)?)?;
+            let att = (q.matmul(&k.t()?.contiguous()?)? / (hd as f64).sqrt())?;
+            let att = candle_nn::ops::softmax_last_dim(&att.broadcast_add(&bias)?)?;
+            let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, t, h))?;
+            x = l.attn_norm.forward(&(l.attn_out.forward(&y)? + &x)?)?;
+            let m = l.out.forward(&self.act(&l.inter.forward(&x)?)?)?;
+            x = l.out_norm.forward(&(m + &x)?)?;
+        }
+        self.classifier.forward(&x)
+    }
+}
+
+/// The BERT POS backend: tokenizer + model + device.
+pub struct BertPos {
+    model: BertTagger,
+    tok: Tokenizer,
+    cls: u32,
+    sep: u32,
+    pad: u32,
+    device: Device,
+}
+
+impl BertPos {
+    /// Load a Hugging Face token-classification folder.
+    pub fn load(dir: &Path) -> Result<BertPos> {
+        let dev = Device::Cpu;
+        let cp = dir.join("config.json");
+        let s = std::fs::read_to_string(&cp).map_err(|e| Error::io(&cp, e))?;
+        let config: BertConfig = serde_json::from_str(&s).map_err(|e| {
+            Error::input(
+                crate::error::Location::file(&cp).at_line(e.line() as u64),
+                format!("not a BERT config: {e}"),
+            )
+        })?;
+        let wp = dir.join("model.safetensors");
+        let w = candle_core::safetensors::load(&wp, &dev)
+            .map_err(|e| Error::Other(format!("{}: {e}", wp.display())))?;
+        let w: HashMap<String, Tensor> = w
+            .into_iter()
+            .map(|(k, t)| Ok((k, t.to_dtype(candle_core::DType::F32)?)))
+            .collect::<CResult<_>>()
+            .map_err(|e| Error::Other(format!("{}: {e}", wp.display())))?;
+        let model = BertTagger::from_tensors(config, &w)
+            .map_err(|e| Error::Other(format!("{}: {e}", dir.display())))?;
+        let tj = dir.join("tokenizer.json");
+        let tok = if tj.exists() {
+            Tokenizer::from_file(&tj).map_err(|e| Error::Other(format!("{}: {e}", tj.display())))?
+        } else {
+            let vp = dir.join("vocab.txt");
+            let wpm = WordPiece::from_file(&vp.to_string_lossy())
+                .unk_token("[UNK]".into())
+                .build()
+                .map_err(|e| Error::Other(format!("{}: {e}", vp.display())))?;
+            Tokenizer::new(wpm)
+        };
+        let id = |s: &str| {
+            tok.token_to_id(s)
+                .ok_or_else(|| Error::Usage(format!("{}: vocabulary lacks {s}", dir.display())))
+        };
+        Ok(BertPos {
+            cls: id("[CLS]")?,
+            sep: id("[SEP]")?,
+            pad: id("[PAD]").unwrap_or(0),
+            model,
+            tok,
+            device: dev,
+        })
+    }
+
+    /// The label names.
+    pub fn labels(&self) -> &[String] {
+        &self.model.labels
+    }
+
+    /// Lower-case input when the vocabulary is uncased (no upper-case pieces).
+    fn piece_ids(&self, word: &str) -> Result<Vec<u32>> {
+        let lower = self.tok.token_to_id("The").is_none() && self.tok.token_to_id("the").is_some();
+        let w = if lower {
+            word.to_lowercase()
+        } else {
+            word.to_string()
+        };
+        let enc = self
+            .tok
+            .encode(w.as_str(), false)
+            .map_err(|e| Error::Other(format!("bert tokenizer: {e}")))?;
+        let ids = enc.get_ids().to_vec();
+        Ok(if ids.is_empty() {
+            vec![self.tok.token_to_id("[UNK]").unwrap_or(0)]
+        } else {
+            ids
+        })
+    }
+
+    /// Label ids (into [`BertPos::labels`]) of each word of each sentence.
+    pub fn tag(&self, sents: &[Vec<&str>]) -> Result<Vec<Vec<usize>>> {
+        let max = self.model.config.max_position_embeddings.min(512);
+        // Pieces of each word; windows of words that fit with [CLS]/[SEP].
+        let mut rows: Vec<(usize, usize, Vec<u32>, Vec<usize>)> = Vec::new(); // (sent, first word, ids, first-piece positions)
+        for (si, words) in sents.iter().enumerate() {
+            let mut cur: Vec<u32> = vec![self.cls];
+            let mut firsts = Vec::new();
+            let mut start = 0;
+            for (wi, w) in words.iter().enumerate() {
+                let mut p = self.piece_ids(w)?;
+                p.truncate(max - 2);
+                if cur.len() + p.len() + 1 > max {
+                    cur.push(self.sep);
+                    rows.push((
+                        si,
+                        start,
+                        std::mem::replace(&mut cur, vec![self.cls]),
+                        std::mem::take(&mut firsts),
+                    ));
+                    start = wi;
+                }
+                firsts.push(cur.len());
+                cur.extend(p);
+            }
+            cur.push(self.sep);
+            rows.push((si, start, cur, firsts));
+        }
+        let mut out: Vec<Vec<usize>> = sents.iter().map(|s| vec![0; s.len()]).collect();
+        let cerr = |e: candle_core::Error| Error::Other(format!("bert: {e}"));
+        for chunk in rows.chunks(32) {
+            let t = chunk.iter().map(|r| r.2.len()).max().unwrap_or(2);
+            let b = chunk.len();
+            let mut ids = vec![self.pad; b * t];
+            let mut mask = vec![0u32; b * t];
+            for (r, row) in chunk.iter().enumerate() {
+                for (i, &id) in row.2.iter().enumerate() {
+                    ids[r * t + i] = id;
+                    mask[r * t + i] = 1;
+                }
+            }
+            let ids = Tensor::from_vec(ids, (b, t), &self.device).map_err(cerr)?;
+            let mask = Tensor::from_vec(mask, (b, t), &self.device).map_err(cerr)?;
+            let best: Vec<Vec<u32>> = self
+                .model
+                .forward(&ids, &mask)
+                .and_then(|l| l.argmax(D::Minus1))
+                .and_then(|a| a.to_vec2())
+                .map_err(cerr)?;
+            for (r, row) in chunk.iter().enumerate() {
+                for (k, &p) in row.3.iter().enumerate() {
+                    out[row.0][row.1 + k] = best[r][p] as usize;
+                }
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,251 @@
+//! Sampling with a KV cache: greedy, temperature, top-k, top-p (seeded),
+//! batched over left-padded prompts; and [`Planner`], the [`Generator`] over a
+//! trained model folder.
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::{Error, Result};
+use crate::lm::api::{FinishReason, Generation, Generator, Sampling};
+use crate::lm::gpt2::{Gpt2, KvCache};
+use crate::lm::model_dir;
+use crate::lm::tokenizer::Bpe;
+
+fn cerr(e: candle_core::Error) -> Error {
+    Error::Other(format!("model: {e}"))
+}
+
+/// Pick the next token from one row of logits.
+pub fn pick(logits: &mut [f32], s: &Sampling, rng: &mut ChaCha8Rng) -> u32 {
+    if s.temperature <= 0.0 {
+        let mut best = 0;
+        for (i, &v) in logits.iter().enumerate() {
+            if v > logits[best] {
+                best = i;
+            }
+        }
+        return best as u32;
+    }
+    let mut idx: Vec<usize> = (0..logits.len()).collect();
+    idx.sort_unstable_by(|&a, &b| logits[b].total_cmp(&logits[a]).then(a.cmp(&b)));
+    if let Some(k) = s.top_k {
+        idx.truncate(k.max(1));
+    }
+    let max = logits[idx[0]];
+    let mut probs: Vec<f64> = idx
+        .iter()
+        .map(|&i| (((logits[i] - max) / s.temperature) as f64).exp())
+        .collect();
+    let z: f64 = probs.iter().sum();
+    probs.iter_mut().for_each(|p| *p /= z);
+    if let Some(p) = s.top_p {
+        let mut acc = 0.0;
+        let mut keep = probs.len();
+        for (i, q) in probs.iter().enumerate() {
+            acc += q;
+            if acc >= p as f64 {
+                keep = i + 1;
+                break;
+            }
+        }
+        probs.truncate(keep);
+        let z: f64 = probs.iter().sum();
+        probs.iter_mut().for_each(|p| *p /= z);
+    }
+    let u: f64 = rng.random_range(0.0..1.0);
+    let mut acc = 0.0;
+    for (i, q) in probs.iter().enumerate() {
+        acc += q;
+        if u < acc {
+            return idx[i] as u32;
+        }
+    }
+    idx[probs.len() - 1] as u32
+}
+
+/// Complete tokenized prompts together (left-padded, one KV cache).
+/// Returns per prompt the new ids (without the end token) and the reason.
+pub fn generate_ids(
+    model: &Gpt2,
+    prompts: &[Vec<u32>],
+    eos: &[u32],
+    pad: u32,
+    s: &Sampling,
+    dev: &Device,
+) -> Result<Vec<(Vec<u32>, FinishReason)>> {
+    let b = prompts.len();
+    if b == 0 {
+        return Ok(vec![]);
+    }
+    let ctx = model.config.n_positions;
+    let l = prompts.iter().map(Vec::len).max().unwrap_or(0);
+    if l == 0 {
+        return Err(Error::Usage("empty prompt".into()));
+    }
+    if l >= ctx {
+        return Err(Error::Usage(format!(
+            "prompt of {l} tokens does not fit the model's context of {ctx}"
+        )));
+    }
+    let mut ids = vec![pad; b * l];
+    let mut pos = vec![0u32; b * l];
+    let mut keymask: Vec<Vec<f32>> = vec![Vec::new(); b];
+    for (r, p) in prompts.iter().enumerate() {
+        let off = l - p.len();
+        for (i, &t) in p.iter().enumerate() {
+            ids[r * l + off + i] = t;
+            pos[r * l + off + i] = i as u32;
+        }
+        keymask[r] = (0..l)
+            .map(|i| if i < off { f32::NEG_INFINITY } else { 0.0 })
+            .collect();
+    }
+    let padded = prompts.iter().any(|p| p.len() != l);
+    let mut next_pos: Vec<u32> = prompts.iter().map(|p| p.len() as u32).collect();
+    let mut rngs: Vec<ChaCha8Rng> = (0..b)
+        .map(|r| {
+            ChaCha8Rng::seed_from_u64(
+                s.seed
+                    .wrapping_add(r as u64)
+                    .wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            )
+        })
+        .collect();
+    let mut out: Vec<Vec<u32>> = vec![Vec::new(); b];
+    let mut done: Vec<Option<FinishReason>> = vec![None; b];
+    let mut cache = KvCache::default();
+    let bias = |km: &[Vec<f32>]| -> candle_core::Result<Tensor> {
+        let t = km[0].len();
+        let flat: Vec<f32> = km.iter().flatten().copied().collect();
+        Tensor::from_vec(flat, (b, 1, 1, t), dev)
+    };
+    let input = Tensor::from_vec(ids, (b, l), dev).map_err(cerr)?;
+    let post = Tensor::from_vec(pos, (b, l), dev).map_err(cerr)?;
+    let ab = if padded {
+        Some(bias(&keymask).map_err(cerr)?)
+    } else {
+        None
+    };
+    let mut logits = model
+        .forward(&input, Some(&post), ab.as_ref(), Some(&mut cache))
+        .map_err(cerr)?
+        .narrow(1, l - 1, 1)
+        .map_err(cerr)?;
+    for step in 0..s.max_new_tokens {
+        let rows: Vec<Vec<f32>> = logits
+            .squeeze(1)
+            .and_then(|t| t.to_vec2::<f32>())
+            .map_err(cerr)?;
+        let mut next = vec![pad; b];
+        for r in 0..b {
+            if done[r].is_some() {
+                continue;
+            }
+            let mut row = rows[r].clone();
+            let t = pick(&mut row, s, &mut rngs[r]);
+            if eos.contains(&t) {
+                done[r] = Some(FinishReason::Stop);
+            } else {
+                out[r].push(t);
+                next[r] = t;
+                if out[r].len() >= s.max_new_tokens || next_pos[r] as usize + 1 >= ctx {
+                    done[r] = Some(FinishReason::Length);
+                }
+            }
+        }
+        if done.iter().all(Option::is_some) || step + 1 == s.max_new_tokens {
+            break;
+        }
+        for r in 0..b {
+            keymask[r].push(if done[r].is_some() && next[r] == pad {
+                f32::NEG_INFINITY
+            } else {
+                0.0
+            });
+        }
+        let input = Tensor::from_vec(next, (b, 1), dev).map_err(cerr)?;
+        let p: Vec<u32> = next_pos.iter().map(|&p| p.min(ctx as u32 - 1)).collect();
+        let post = Tensor::from_vec(p, (b, 1), dev).map_err(cerr)?;
+        next_pos.iter_mut().for_each(|p| *p += 1);
+        let ab = if padded || done.iter().any(Option::is_some) {
+            Some(bias(&keymask).map_err(cerr)?)
+        } else {
+            None
+        };
+        logits = model
+            .forward(&input, Some(&post), ab.as_ref(), Some(&mut cache))
+            .map_err(cerr)?;
+    }
+    Ok(out
+        .into_iter()
+        .zip(done)
+        .map(|(o, d)| (o, d.unwrap_or(FinishReason::Length)))
+        .collect())
+}
+
+/// A trained planner folder as a [`Generator`].
+pub struct Planner {
+    /// The tokenizer.
+    pub tok: Bpe,
+    /// The model.
+    pub model: Gpt2,
+    device: Device,
+    /// Largest batch generated at once (bigger requests are split).
+    pub max_batch: usize,
+}
+
+impl Planner {
+    /// Load `config.json`, `model.safetensors` and the tokenizer from `dir`.
+    pub fn load(dir: &Path) -> Result<Planner> {
+        let device = Device::Cpu;
+        let (tok, model) = model_dir::load_model(dir, &device)?;
+        Ok(Planner {
+            tok,
+            model,
+            device,
+            max_batch: 16,
+        })
+    }
+}
+
+impl Generator for Planner {
+    fn generate(&self, prompts: &[String], s: &Sampling) -> Result<Vec<Generation>> {
+        let mut out = Vec::with_capacity(prompts.len());
+        for (ci, chunk) in prompts.chunks(self.max_batch.max(1)).enumerate() {
+            let ids: Vec<Vec<u32>> = chunk
+                .iter()
+                .map(|p| self.tok.encode(p))
+                .collect::<Result<_>>()?;
+            let mut sc = s.clone();
+            sc.seed = s.seed.wrapping_add((ci * self.max_batch) as u64);
+            let gens = generate_ids(
+                &self.model,
+                &ids,
+                &[self.tok.eos, self.tok.sos, self.tok.pad],
+                self.tok.pad,
+                &sc,
+                &self.device,
+            )?;
+            for (p, (g, fin)) in ids.iter().zip(gens) {
+                out.push(Generation {
+                    text: self.tok.decode(&g)?,
+                    prompt_tokens: p.len(),
+                    completion_tokens: g.len() + usize::from(fin == FinishReason::Stop),
+                    finish_reason: fin,
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    fn count_tokens(&self, text: &str) -> Result<usize> {
+        Ok(self.tok.encode(text)?.len())
+    }
+
+    fn context_len(&self) -> usize {
+        self.model.config.n_positions
+    }
+}

@@ -1,0 +1,664 @@
+//! The GPT-2 training loop (nanoGPT-style: one plain config struct, one loop).
+//!
+//! AdamW (PyTorch's decoupled form; weight decay on 2-D weights only, as
+//! Hugging Face's Trainer does), linear warmup then linear decay to zero,
+//! gradient accumulation, global-norm clipping, a seeded 98/2 split with
+//! validation loss each epoch, checkpoints (model + optimizer state +
+//! position) every N steps written atomically, `--resume` that continues the
+//! same loss curve, `metrics.csv`, and a stop on a non-finite loss that keeps
+//! the last good checkpoint. No dropout: a run is a deterministic function of
+//! the data, the config and the seed.
+
+use std::collections::HashMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor, Var, D};
+use serde::{Deserialize, Serialize};
+
+use crate::cost::Dataset;
+use crate::error::{Error, Result};
+use crate::lm::data::{self, Batch, Example, LossOn};
+use crate::lm::gpt2::{Config, Gpt2};
+use crate::lm::model_dir;
+use crate::lm::tokenizer::Bpe;
+
+/// Every hyperparameter of a run (saved as `train_config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Named size (`tiny`, `small`, `medium`) when training from scratch.
+    pub size: Option<String>,
+    /// Hugging Face GPT-2 folder to fine-tune.
+    pub init: Option<PathBuf>,
+    /// Overrides of the named size: width, blocks, heads, context.
+    pub n_embd: Option<usize>,
+    /// Blocks.
+    pub n_layer: Option<usize>,
+    /// Heads.
+    pub n_head: Option<usize>,
+    /// Context length of a fresh model.
+    pub n_positions: Option<usize>,
+    /// Train a BPE on the dataset instead of GPT-2's vocabulary.
+    pub train_tokenizer: bool,
+    /// Vocabulary size of a trained BPE.
+    pub vocab_size: usize,
+    /// Epochs.
+    pub epochs: usize,
+    /// Stop after this many optimizer steps.
+    pub max_steps: Option<usize>,
+    /// Examples per micro-batch.
+    pub batch_size: usize,
+    /// Micro-batches per optimizer step.
+    pub grad_accum: usize,
+    /// Peak learning rate.
+    pub lr: f64,
+    /// AdamW β₁.
+    pub beta1: f64,
+    /// AdamW β₂.
+    pub beta2: f64,
+    /// AdamW ε.
+    pub eps: f64,
+    /// Decoupled weight decay (2-D weights only).
+    pub weight_decay: f64,
+    /// Linear warmup steps.
+    pub warmup_steps: usize,
+    /// Global gradient-norm clip (0 = off).
+    pub clip: f64,
+    /// Longest example in tokens (truncated beyond).
+    pub max_len: usize,
+    /// Loss on all tokens or on the steps only.
+    pub loss: LossOn,
+    /// Share of examples held out for validation.
+    pub val_frac: f64,
+    /// Seed of the split, the epoch order and fresh weights.
+    pub seed: u64,
+    /// Checkpoint every N optimizer steps (0 = only at the end).
+    pub checkpoint_every: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            size: None,
+            init: None,
+            n_embd: None,
+            n_layer: None,
+            n_head: None,
+            n_positions: None,
+            train_tokenizer: false,
+            vocab_size: 2048,
+            epochs: 3,
+            max_steps: None,
+            batch_size: 8,
+            grad_accum: 1,
+            lr: 5e-4,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay: 0.0,
+            warmup_steps: 100,
+            clip: 1.0,
+            max_len: 256,
+            loss: LossOn::All,
+            val_frac: 0.02,
+            seed: 42,
+            checkpoint_every: 500,
+        }
+    }
+}
+
+/// Learning rate at optimizer step `step` (0-based): linear warmup to `lr`
+/// over `warmup` steps, then linear decay to 0 at `total`.
+pub fn lr_at(step: usize, lr: f64, warmup: usize, total: usize) -> f64 {
+    if step < warmup {
+        lr * (step + 1) as f64 / warmup as f64
+    } else if total <= warmup {
+        lr
+    } else {
+        lr * (total.saturating_sub(step)) as f64 / (total - warmup) as f64
+    }
+}
+
+/// AdamW with its state kept by parameter name (so it can be saved).
+pub struct AdamW {
+    /// Steps taken.
+    pub t: usize,
+    m: HashMap<String, Tensor>,
+    v: HashMap<String, Tensor>,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    weight_decay: f64,
+}
+
+impl AdamW {
+    /// Zero state for these parameters.
+    pub fn new(params: &[(String, Var)], cfg: &TrainConfig) -> candle_core::Result<AdamW> {
+        let mut m = HashMap::new();
+        let mut v = HashMap::new();
+        for (n, p) in params {
+            m.insert(n.clone(), p.zeros_like()?);
+            v.insert(n.clone(), p.zeros_like()?);
+        }
+        Ok(AdamW {
+            t: 0,
+            m,
+            v,
+            beta1: cfg.beta1,
+            beta2: cfg.beta2,
+            eps: cfg.eps,
+            weight_decay: cfg.weight_decay,
+        })
+    }
+
+    /// One update with learning rate `lr` (PyTorch's `torch.optim.AdamW`).
+    pub fn step(
+        &mut self,
+        params: &[(String, Var)],
+        grads: &HashMap<String, Tensor>,
+        lr: f64,
+    ) -> candle_core::Result<()> {
+        self.t += 1;
+        let bc1 = 1.0 - self.beta1.powi(self.t as i32);
+        let bc2 = 1.0 - self.beta2.powi(self.t as i32);
+        for (n, p) in params {
+            let Some(g) = grads.get(n) else { continue };
+            let m = ((&self.m[n] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
+            let v = ((&self.v[n] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
+            let decay = if p.rank() >= 2 {
+                self.weight_decay
+            } else {
+                0.0
+            };
+            let theta = (p.as_tensor() * (1.0 - lr * decay))?;
+            let denom = ((v.sqrt()? / bc2.sqrt())? + self.eps)?;
+            let theta = (theta - ((m.clone() / denom)? * (lr / bc1))?)?;
+            p.set(&theta)?;
+            self.m.insert(n.clone(), m);
+            self.v.insert(n.clone(), v);
+        }
+        Ok(())
+    }
+
+    /// State as named tensors (`m.<name>`, `v.<name>`).
+    pub fn state(&self) -> HashMap<String, Tensor> {
+        let mut out = HashMap::new();
+        for (n, t) in &self.m {
+            out.insert(format!("m.{n}"), t.clone());
+        }
+        for (n, t) in &self.v {
+            out.insert(format!("v.{n}"), t.clone());
+        }
+        out
+    }
+
+    /// Restore state saved by [`AdamW::state`].
+    pub fn load_state(&mut self, st: &HashMap<String, Tensor>, t: usize) -> Result<()> {
+        for (n, slot) in self.m.iter_mut() {
+            *slot = st
+                .get(&format!("m.{n}"))
+                .ok_or_else(|| Error::Other(format!("optimizer state lacks m.{n}")))?
+                .clone();
+        }
+        for (n, slot) in self.v.iter_mut() {
+            *slot = st
+                .get(&format!("v.{n}"))
+                .ok_or_else(|| Error::Other(format!("optimizer state lacks v.{n}")))?
+                .clone();
+        }
+        self.t = t;
+        Ok(())
+    }
+}
+
+/// Where a run stands (saved in each checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    /// Optimizer steps done.
+    pub step: usize,
+    /// Epoch in progress (0-based).
+    pub epoch: usize,
+    /// Micro-batches of this epoch already consumed.
+    pub batch_in_epoch: usize,
+    /// Checkpoint folder name (relative to the run folder).
+    pub dir: String,
+}
+
+/// Masked mean cross-entropy of a batch, and its token count.
+pub fn batch_loss(model: &Gpt2, b: &Batch, dev: &Device) -> candle_core::Result<Tensor> {
+    let inputs = Tensor::from_vec(b.inputs.clone(), (b.b, b.t), dev)?;
+    let targets = Tensor::from_vec(b.targets.clone(), b.b * b.t, dev)?;
+    let mask = Tensor::from_vec(b.mask.clone(), b.b * b.t, dev)?;
+    let logits = model.forward(&inputs, None, None, None)?;
+    let logits = logits.reshape((b.b * b.t, ()))?;
+    let lsm = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
+    let picked = lsm.gather(&targets.unsqueeze(1)?, 1)?.squeeze(1)?;
+    let n = b.n_targets().max(1) as f64;
+    (picked * mask)?.sum_all()?.neg()? / n
+}
+
+fn cerr(e: candle_core::Error) -> Error {
+    Error::Other(format!("model: {e}"))
+}
+
+/// Train; returns the final validation loss.
+pub fn train(
+    ds: &Dataset,
+    cfg: &TrainConfig,
+    out: &Path,
+    resume: bool,
+    quiet: bool,
+) -> Result<f64> {
+    let dev = Device::Cpu;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let pointer = out.join("checkpoint.json");
+    let resuming = resume && pointer.exists();
+    if resume && !resuming {
+        eprintln!(
+            "corplex: no checkpoint in {}, starting fresh",
+            out.display()
+        );
+    }
+    if !resume && pointer.exists() {
+        return Err(Error::Usage(format!(
+            "{} already holds a run (checkpoint.json); pass --resume to continue it or choose another --out",
+            out.display()
+        )));
+    }
+    // Tokenizer and model shape: fixed at the start of a run, reread on resume.
+    let (tok, config, mut weights) = if resuming {
+        let saved: TrainConfig = read_json(&out.join("train_config.json"))?;
+        if saved != *cfg {
+            return Err(Error::Usage(format!(
+                "--resume with different settings than the run in {} (see its train_config.json)",
+                out.display()
+            )));
+        }
+        let tok = Bpe::load(&out.join("tokenizer.json"))?;
+        let config: Config = read_json(&out.join("config.json"))?;
+        (tok, config, None)
+    } else {
+        let (tok, config, weights) = fresh_model(ds, cfg, &dev)?;
+        tok.save(&out.join("tokenizer.json"))?;
+        model_dir::write_config(&out.join("config.json"), &config)?;
+        write_json(&out.join("train_config.json"), cfg)?;
+        (tok, config, Some(weights))
+    };
+    let max_len = cfg.max_len.min(config.n_positions);
+    let examples = data::examples(ds, &tok, max_len, cfg.loss)?;
+    let (train_idx, val_idx) = data::split(examples.len(), cfg.val_frac, cfg.seed);
+    let micro_per_epoch = train_idx.len().div_ceil(cfg.batch_size);
+    let steps_per_epoch = micro_per_epoch.div_ceil(cfg.grad_accum.max(1));
+    let mut total = steps_per_epoch * cfg.epochs;
+    if let Some(m) = cfg.max_steps {
+        total = total.min(m);
+    }
+
+    // Parameters as Vars, in the config's fixed order.
+    let mut state = RunState {
+        step: 0,
+        epoch: 0,
+        batch_in_epoch: 0,
+        dir: String::new(),
+    };
+    let mut opt_state = None;
+    if resuming {
+        state = read_json(&pointer)?;
+        let ck = out.join(&state.dir);
+        weights =
+            Some(candle_core::safetensors::load(ck.join("model.safetensors"), &dev).map_err(cerr)?);
+        opt_state = Some(
+            candle_core::safetensors::load(ck.join("optimizer.safetensors"), &dev).map_err(cerr)?,
+        );
+    }
+    let weights = weights.expect("weights set");
+    let params: Vec<(String, Var)> = config
+        .params()
+        .into_iter()
+        .map(|(n, _)| {
+            let t = weights
+                .get(&n)
+                .ok_or_else(|| Error::Other(format!("checkpoint lacks `{n}`")))?;
+            Ok((n, Var::from_tensor(t).map_err(cerr)?))
+        })
+        .collect::<Result<_>>()?;
+    let tensors: HashMap<String, Tensor> = params
+        .iter()
+        .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+        .collect();
+    let model = Gpt2::from_tensors(config.clone(), &tensors).map_err(cerr)?;
+    let mut opt = AdamW::new(&params, cfg).map_err(cerr)?;
+    if let Some(st) = &opt_state {
+        opt.load_state(st, state.step)?;
+    }
+
+    let metrics_path = out.join("metrics.csv");
+    let mut metrics = open_metrics(
+        &metrics_path,
+        if resuming { Some(state.step) } else { None },
+    )?;
+    if !quiet {
+        eprintln!(
+            "corplex: {} parameters, vocab {}, {} train / {} validation examples, {} steps",
+            config.n_params(),
+            config.vocab_size,
+            train_idx.len(),
+            val_idx.len(),
+            total
+        );
+    }
+    let bar = crate::lm::progress(total as u64, quiet);
+    bar.set_position(state.step as u64);
+    let started = Instant::now();
+    let mut tokens_seen = 0usize;
+    let mut last_val = f64::NAN;
+    let mut epoch = state.epoch;
+    while state.step < total && epoch < cfg.epochs {
+        let order = data::epoch_order(&train_idx, cfg.seed, epoch);
+        let batches: Vec<Vec<usize>> = order
+            .chunks(cfg.batch_size)
+            .map(<[usize]>::to_vec)
+            .collect();
+        let mut bi = if epoch == state.epoch {
+            state.batch_in_epoch
+        } else {
+            0
+        };
+        while bi < batches.len() && state.step < total {
+            let group_end = (bi + cfg.grad_accum.max(1)).min(batches.len());
+            let n_micro = group_end - bi;
+            let mut grads: HashMap<String, Tensor> = HashMap::new();
+            let mut loss_sum = 0.0;
+            for mb in &batches[bi..group_end] {
+                let ex: Vec<&Example> = mb.iter().map(|&i| &examples[i]).collect();
+                let b = Batch::new(&ex, tok.pad);
+                tokens_seen += b.b * b.t;
+                let loss = batch_loss(&model, &b, &dev).map_err(cerr)?;
+                let lv = loss.to_scalar::<f32>().map_err(cerr)? as f64;
+                if !lv.is_finite() {
+                    bar.abandon();
+                    return Err(Error::Other(format!(
+                        "non-finite training loss ({lv}) at step {}; stopped. The last good checkpoint is {}",
+                        state.step + 1,
+                        if state.dir.is_empty() { "none (no checkpoint written yet)".to_string() } else { out.join(&state.dir).display().to_string() }
+                    )));
+                }
+                loss_sum += lv;
+                let loss = (loss / n_micro as f64).map_err(cerr)?;
+                let g = loss.backward().map_err(cerr)?;
+                for (n, p) in &params {
+                    if let Some(gt) = g.get(p.as_tensor()) {
+                        let acc = match grads.remove(n) {
+                            Some(a) => (a + gt).map_err(cerr)?,
+                            None => gt.clone(),
+                        };
+                        grads.insert(n.clone(), acc);
+                    }
+                }
+            }
+            if cfg.clip > 0.0 {
+                clip_grads(&mut grads, cfg.clip).map_err(cerr)?;
+            }
+            let lr = lr_at(state.step, cfg.lr, cfg.warmup_steps, total);
+            opt.step(&params, &grads, lr).map_err(cerr)?;
+            state.step += 1;
+            bi = group_end;
+            let train_loss = loss_sum / n_micro as f64;
+            let epoch_done = bi >= batches.len();
+            let end = state.step >= total;
+            let val = if epoch_done || end {
+                let v = eval_loss(&model, &examples, &val_idx, cfg.batch_size, tok.pad, &dev)?;
+                last_val = v;
+                Some(v)
+            } else {
+                None
+            };
+            let secs = started.elapsed().as_secs_f64();
+            writeln!(
+                metrics,
+                "{},{},{:.6},{},{:.3e},{},{:.1}",
+                state.step,
+                epoch + 1,
+                train_loss,
+                val.map(|v| format!("{v:.6}")).unwrap_or_default(),
+                lr,
+                tokens_seen,
+                secs
+            )
+            .and_then(|_| metrics.flush())
+            .map_err(|e| Error::io(&metrics_path, e))?;
+            bar.set_position(state.step as u64);
+            bar.set_message(format!(
+                "loss {train_loss:.3}{} · {:.0} tok/s",
+                val.map(|v| format!(" val {v:.3}")).unwrap_or_default(),
+                tokens_seen as f64 / secs.max(1e-9)
+            ));
+            let (next_epoch, next_bi) = if epoch_done {
+                (epoch + 1, 0)
+            } else {
+                (epoch, bi)
+            };
+            if (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0)
+                || end
+                || epoch_done
+            {
+                state.epoch = next_epoch;
+                state.batch_in_epoch = next_bi;
+                checkpoint(out, &mut state, &params, &opt)?;
+            }
+        }
+        epoch += 1;
+        state.epoch = epoch;
+        state.batch_in_epoch = 0;
+    }
+    bar.finish_and_clear();
+    // The final model, loadable by `plan` and by `transformers`.
+    let final_w: HashMap<String, Tensor> = params
+        .iter()
+        .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+        .collect();
+    model_dir::write_weights(&out.join("model.safetensors"), &final_w)?;
+    if !quiet {
+        eprintln!(
+            "corplex: {} steps, validation loss {last_val:.4}, {:.0} s; model in {}",
+            state.step,
+            started.elapsed().as_secs_f64(),
+            out.display()
+        );
+    }
+    Ok(last_val)
+}
+
+/// Tokenizer, shape and first weights of a new run.
+fn fresh_model(
+    ds: &Dataset,
+    cfg: &TrainConfig,
+    dev: &Device,
+) -> Result<(Bpe, Config, HashMap<String, Tensor>)> {
+    if let Some(init) = &cfg.init {
+        let (tok, mut config, mut w) = model_dir::load_hf(init, dev)?;
+        // Add rows for the special tokens when the checkpoint lacks them.
+        if tok.vocab_size() > config.vocab_size {
+            let extra = tok.vocab_size() - config.vocab_size;
+            let wte = w
+                .get("wte.weight")
+                .or_else(|| w.get("transformer.wte.weight"))
+                .ok_or_else(|| Error::Other(format!("{}: no wte.weight", init.display())))?
+                .clone();
+            let mut c2 = config.clone();
+            c2.vocab_size = extra;
+            let fresh = c2
+                .init(cfg.seed, dev)
+                .map_err(cerr)?
+                .remove("wte.weight")
+                .expect("wte");
+            let wte = Tensor::cat(&[&wte, &fresh], 0).map_err(cerr)?;
+            w.retain(|k, _| k != "transformer.wte.weight");
+            w.insert("wte.weight".into(), wte);
+            config.vocab_size = tok.vocab_size();
+        }
+        let w = w
+            .into_iter()
+            .map(|(k, v)| (k.strip_prefix("transformer.").unwrap_or(&k).to_string(), v))
+            .collect();
+        return Ok((tok, config, w));
+    }
+    let size = cfg.size.as_deref().unwrap_or("tiny");
+    let tok = if cfg.train_tokenizer {
+        Bpe::train(data::texts(ds).into_iter(), cfg.vocab_size)?
+    } else {
+        Bpe::gpt2()?
+    };
+    let mut config = Config::named(size, tok.vocab_size())
+        .ok_or_else(|| Error::Usage(format!("unknown --size `{size}` (tiny, small, medium)")))?;
+    if let Some(e) = cfg.n_embd {
+        config.n_embd = e;
+    }
+    if let Some(l) = cfg.n_layer {
+        config.n_layer = l;
+    }
+    if let Some(h) = cfg.n_head {
+        config.n_head = h;
+    }
+    if let Some(p) = cfg.n_positions {
+        config.n_positions = p;
+    }
+    if config.n_embd % config.n_head != 0 {
+        return Err(Error::Usage(format!(
+            "n_embd {} is not a multiple of n_head {}",
+            config.n_embd, config.n_head
+        )));
+    }
+    let w = config.init(cfg.seed, dev).map_err(cerr)?;
+    Ok((tok, config, w))
+}
+
+fn clip_grads(grads: &mut HashMap<String, Tensor>, max: f64) -> candle_core::Result<f64> {
+    let mut sq = 0f64;
+    for g in grads.values() {
+        sq += g
+            .sqr()?
+            .sum_all()?
+            .to_dtype(DType::F64)?
+            .to_scalar::<f64>()?;
+    }
+    let norm = sq.sqrt();
+    if norm > max {
+        let s = max / (norm + 1e-6);
+        for g in grads.values_mut() {
+            *g = (&*g * s)?;
+        }
+    }
+    Ok(norm)
+}
+
+/// Mean validation loss (token-weighted).
+fn eval_loss(
+    model: &Gpt2,
+    examples: &[Example],
+    idx: &[usize],
+    bs: usize,
+    pad: u32,
+    dev: &Device,
+) -> Result<f64> {
+    if idx.is_empty() {
+        return Ok(f64::NAN);
+    }
+    let (mut sum, mut n) = (0.0, 0usize);
+    for chunk in idx.chunks(bs.max(1)) {
+        let ex: Vec<&Example> = chunk.iter().map(|&i| &examples[i]).collect();
+        let b = Batch::new(&ex, pad);
+        let k = b.n_targets();
+        let l = batch_loss(model, &b, dev)
+            .and_then(|l| l.detach().to_scalar::<f32>())
+            .map_err(cerr)? as f64;
+        sum += l * k as f64;
+        n += k;
+    }
+    Ok(sum / n.max(1) as f64)
+}
+
+/// Write `ckpt-<step>/` (model + optimizer), then point `checkpoint.json` at
+/// it, then remove the previous one. A crash at any point leaves the old
+/// pointer and its folder intact.
+fn checkpoint(
+    out: &Path,
+    state: &mut RunState,
+    params: &[(String, Var)],
+    opt: &AdamW,
+) -> Result<()> {
+    let name = format!("ckpt-{:07}", state.step);
+    let tmp = out.join(format!(".{name}.tmp"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    let w: HashMap<String, Tensor> = params
+        .iter()
+        .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+        .collect();
+    model_dir::write_weights(&tmp.join("model.safetensors"), &w)?;
+    model_dir::write_weights(&tmp.join("optimizer.safetensors"), &opt.state())?;
+    let dest = out.join(&name);
+    let _ = std::fs::remove_dir_all(&dest);
+    std::fs::rename(&tmp, &dest).map_err(|e| Error::io(&dest, e))?;
+    let previous = std::mem::replace(&mut state.dir, name);
+    write_json(&out.join("checkpoint.json"), state)?;
+    if !previous.is_empty() && previous != state.dir {
+        let _ = std::fs::remove_dir_all(out.join(previous));
+    }
+    Ok(())
+}
+
+const METRICS_HEADER: &str = "step,epoch,train_loss,val_loss,lr,tokens,seconds";
+
+/// Open `metrics.csv` for appending; on resume keep only the rows up to the
+/// checkpoint's step so the curve continues without repeats.
+fn open_metrics(path: &Path, keep_upto: Option<usize>) -> Result<std::fs::File> {
+    let mut body = String::from(METRICS_HEADER);
+    body.push('\n');
+    if let Some(k) = keep_upto {
+        if let Ok(old) = std::fs::read_to_string(path) {
+            for line in old.lines().skip(1) {
+                let step: Option<usize> = line.split(',').next().and_then(|s| s.parse().ok());
+                if step.is_some_and(|s| s <= k) {
+                    body.push_str(line);
+                    body.push('\n');
+                }
+            }
+        }
+    }
+    crate::output::write_atomic(path, body.as_bytes())?;
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(|e| Error::io(path, e))
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let s = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&s).map_err(|e| {
+        Error::input(
+            crate::error::Location::file(path).at_line(e.line() as u64),
+            e.to_string(),
+        )
+    })
+}
+
+fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
+    let mut s = serde_json::to_string_pretty(v).map_err(|e| Error::Other(e.to_string()))?;
+    s.push('\n');
+    crate::output::write_atomic(path, s.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedule_warms_up_and_decays() {
+        assert!((lr_at(0, 1.0, 10, 100) - 0.1).abs() < 1e-12);
+        assert!((lr_at(9, 1.0, 10, 100) - 1.0).abs() < 1e-12);
+        assert!((lr_at(55, 1.0, 10, 100) - 0.5).abs() < 1e-12);
+        assert_eq!(lr_at(100, 1.0, 10, 100), 0.0);
+    }
+}

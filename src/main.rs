@@ -3,9 +3,24 @@
 
 fn main() {
     use clap::Parser;
+    tune_allocator();
     let cli = corplex::cli::Cli::parse();
     if let Err(e) = corplex::cli::run(cli) {
         eprintln!("corplex: error: {e}");
         std::process::exit(e.exit_code());
+    }
+}
+
+/// Keep freed memory in the heap instead of returning every large block to
+/// the kernel: candle allocates a fresh buffer per tensor op, and with
+/// glibc's defaults each one is a new `mmap` whose pages fault in again
+/// (a third of training time went to page faults before this).
+fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator thresholds; called once, first
+    // thing in main, before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
     }
 }

@@ -179,3 +179,243 @@ fn bert_pos_backend_tags_words_from_a_folder() {
     assert_eq!(tags[0].len(), 8);
     assert!(tags[0].iter().all(|&t| t < pos.labels().len()));
 }
+
+/// A small command-steps dataset (JSONL of COST records) in `dir`.
+fn tiny_dataset(dir: &Path, n: usize) -> PathBuf {
+    let colours = ["Red", "Green", "Blue", "Yellow"];
+    let shapes = ["star", "moon", "square", "circle"];
+    let mut s = String::new();
+    for i in 0..n {
+        let c = colours[i % 4];
+        let sh = shapes[(i / 4) % 4];
+        let b = colours[(i / 16 + i) % 4];
+        let block = format!("{c} {sh} block");
+        let bowl = format!("{b} bowl");
+        let rec = serde_json::json!({
+            "objects_on_table": [block, bowl, format!("{} cube", colours[(i + 1) % 4])],
+            "used_objects": [block, bowl],
+            "command": format!("Put the {} in the {}.", block.to_lowercase(), bowl.to_lowercase()),
+            "steps": [
+                {"index": 1, "text": format!("PICK up the {}.", block.to_uppercase()), "action": "PICK", "targets": [block.to_uppercase()]},
+                {"index": 2, "text": format!("PLACE it in the {}.", bowl.to_uppercase()), "action": "PLACE", "targets": [bowl.to_uppercase()]}
+            ]
+        });
+        s.push_str(&rec.to_string());
+        s.push('\n');
+    }
+    let p = dir.join("data.jsonl");
+    std::fs::write(&p, s).unwrap();
+    p
+}
+
+const SMALL: &[&str] = &[
+    "--size",
+    "tiny",
+    "--n-embd",
+    "32",
+    "--n-layer",
+    "1",
+    "--n-head",
+    "2",
+    "--n-positions",
+    "128",
+    "--train-tokenizer",
+    "--vocab-size",
+    "300",
+    "--batch-size",
+    "8",
+    "--warmup-steps",
+    "3",
+    "--epochs",
+    "3",
+    "--seed",
+    "5",
+    "--lr",
+    "3e-3",
+    "-q",
+];
+
+fn train_cmd(data: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut a: Vec<String> = vec![
+        "train".into(),
+        "--data".into(),
+        data.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ];
+    a.extend(SMALL.iter().map(|s| s.to_string()));
+    a.extend(extra.iter().map(|s| s.to_string()));
+    a
+}
+
+fn run_ok(args: &[String]) -> String {
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = common::corplex(&refs);
+    assert!(
+        out.status.success(),
+        "corplex {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// metrics.csv without the wall-clock column.
+fn curve(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+#[test]
+fn trains_plans_and_resumes_after_sigkill() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tiny_dataset(tmp.path(), 96);
+    // Uninterrupted run.
+    let a = tmp.path().join("a");
+    run_ok(&train_cmd(&data, &a, &["--checkpoint-every", "4"]));
+    let ca = curve(&a);
+    assert_eq!(ca[0], "step,epoch,train_loss,val_loss,lr,tokens");
+    let losses: Vec<f64> = ca[1..]
+        .iter()
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
+    assert!(losses.len() >= 30, "{} steps", losses.len());
+    assert!(
+        losses.last().unwrap() < &(losses[0] * 0.7),
+        "loss did not fall: {losses:?}"
+    );
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "tokenizer.json",
+        "train_config.json",
+    ] {
+        assert!(a.join(f).exists(), "{f} missing");
+    }
+    // Same run killed with SIGKILL once a checkpoint exists, then resumed.
+    let b = tmp.path().join("b");
+    let args = train_cmd(&data, &b, &["--checkpoint-every", "4"]);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_corplex"))
+        .args(&args)
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        let s = std::fs::read_to_string(b.join("checkpoint.json")).unwrap_or_default();
+        let step = serde_json::from_str::<serde_json::Value>(&s)
+            .ok()
+            .and_then(|v| v["step"].as_u64())
+            .unwrap_or(0);
+        if step >= 8 {
+            break;
+        }
+        if let Ok(Some(st)) = child.try_wait() {
+            panic!("training ended ({st}) before it could be killed");
+        }
+        assert!(t0.elapsed().as_secs() < 600, "no checkpoint appeared");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let mut resume = args.clone();
+    resume.push("--resume".into());
+    run_ok(&resume);
+    assert_eq!(
+        curve(&b),
+        ca,
+        "the resumed loss curve differs from the uninterrupted one"
+    );
+    assert_eq!(
+        std::fs::read(a.join("model.safetensors")).unwrap(),
+        std::fs::read(b.join("model.safetensors")).unwrap(),
+        "resumed weights differ"
+    );
+    // A second run into the same folder without --resume is refused.
+    let again = common::corplex(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(again.status.code(), Some(2));
+
+    // Planning: JSON output with parsed steps; a batch file; deterministic.
+    let plan = |extra: &[&str]| {
+        let mut v = vec![
+            "plan".to_string(),
+            "--model".into(),
+            a.display().to_string(),
+            "--json".into(),
+        ];
+        v.extend(extra.iter().map(|s| s.to_string()));
+        run_ok(&v)
+    };
+    let one = plan(&[
+        "--objects",
+        "Red star block, Blue bowl, Green cube",
+        "--command",
+        "Put the red star block in the blue bowl.",
+        "--max-new-tokens",
+        "60",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(one.trim()).unwrap();
+    assert_eq!(v["objects"][1], "Blue bowl");
+    assert!(v["completion_tokens"].as_u64().unwrap() > 0);
+    assert!(v["steps"].is_array());
+    let batch = tmp.path().join("in.jsonl");
+    std::fs::write(
+        &batch,
+        "{\"objects\": [\"Red star block\", \"Blue bowl\"], \"command\": \"Put the red star block in the blue bowl.\"}\n{\"objects\": \"Green moon block, Red bowl\", \"command\": \"Put the green moon block in the red bowl.\"}\n",
+    )
+    .unwrap();
+    let sampled = [
+        "--temperature",
+        "0.9",
+        "--top-k",
+        "20",
+        "--top-p",
+        "0.95",
+        "--seed",
+        "4",
+        "--max-new-tokens",
+        "40",
+    ];
+    let mut args_b = vec!["--batch", batch.to_str().unwrap()];
+    args_b.extend_from_slice(&sampled);
+    let out1 = plan(&args_b);
+    assert_eq!(out1.lines().count(), 2);
+    assert_eq!(out1, plan(&args_b), "seeded sampling is not deterministic");
+}
+
+#[test]
+fn non_finite_loss_stops_with_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tiny_dataset(tmp.path(), 32);
+    let out = tmp.path().join("nan");
+    let mut args = train_cmd(&data, &out, &["--clip", "0"]);
+    let lr = args.iter().position(|a| a == "--lr").unwrap();
+    args[lr + 1] = "1e30".into();
+    let o = common::corplex(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("non-finite training loss"), "{err}");
+}
+
+#[test]
+fn bad_training_data_names_file_and_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("bad.jsonl");
+    std::fs::write(
+        &p,
+        "{\"objects_on_table\": [], \"command\": \"x\", \"steps\": []}\n{not json\n",
+    )
+    .unwrap();
+    let o = common::corplex(&[
+        "train",
+        "--data",
+        p.to_str().unwrap(),
+        "--out",
+        tmp.path().join("o").to_str().unwrap(),
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.jsonl:2"), "{err}");
+}

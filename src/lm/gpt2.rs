@@ -23,8 +23,7 @@ pub type CResult<T> = candle_core::Result<T>;
 pub struct Config {
     /// Tokens in the vocabulary (embedding rows).
     pub vocab_size: usize,
-    /// Longest sequence (position embedding rows).
-    #[serde(alias = "n_ctx")]
+    /// Longest sequence (position embedding rows; old configs call it `n_ctx`).
     pub n_positions: usize,
     /// Width of the residual stream.
     pub n_embd: usize,

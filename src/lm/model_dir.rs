@@ -69,12 +69,21 @@ pub fn load_tokenizer(dir: &Path) -> Result<Bpe> {
 pub fn load_config(dir: &Path) -> Result<Config> {
     let p = dir.join("config.json");
     let s = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-    serde_json::from_str(&s).map_err(|e| {
+    let bad = |e: serde_json::Error| {
         Error::input(
             crate::error::Location::file(&p).at_line(e.line() as u64),
             format!("not a GPT-2 config: {e}"),
         )
-    })
+    };
+    let mut v: serde_json::Value = serde_json::from_str(&s).map_err(bad)?;
+    if let Some(o) = v.as_object_mut() {
+        if !o.contains_key("n_positions") {
+            if let Some(n) = o.get("n_ctx").cloned() {
+                o.insert("n_positions".into(), n);
+            }
+        }
+    }
+    serde_json::from_value(v).map_err(bad)
 }
 
 /// Tokenizer, config and raw tensors of a Hugging Face GPT-2 folder.

@@ -223,6 +223,9 @@ pub struct RunState {
     pub batch_in_epoch: usize,
     /// Checkpoint folder name (relative to the run folder).
     pub dir: String,
+    /// Tokens fed to the model so far (padding included).
+    #[serde(default)]
+    pub tokens: usize,
 }
 
 /// Masked mean cross-entropy of a batch, and its token count.
@@ -301,6 +304,7 @@ pub fn train(
         epoch: 0,
         batch_in_epoch: 0,
         dir: String::new(),
+        tokens: 0,
     };
     let mut opt_state = None;
     if resuming {
@@ -351,7 +355,8 @@ pub fn train(
     let bar = crate::lm::progress(total as u64, quiet);
     bar.set_position(state.step as u64);
     let started = Instant::now();
-    let mut tokens_seen = 0usize;
+    let mut tokens_seen = state.tokens;
+    let tokens_at_start = tokens_seen;
     let mut last_val = f64::NAN;
     let mut epoch = state.epoch;
     while state.step < total && epoch < cfg.epochs {
@@ -432,7 +437,7 @@ pub fn train(
             bar.set_message(format!(
                 "loss {train_loss:.3}{} · {:.0} tok/s",
                 val.map(|v| format!(" val {v:.3}")).unwrap_or_default(),
-                tokens_seen as f64 / secs.max(1e-9)
+                (tokens_seen - tokens_at_start) as f64 / secs.max(1e-9)
             ));
             let (next_epoch, next_bi) = if epoch_done {
                 (epoch + 1, 0)
@@ -445,6 +450,7 @@ pub fn train(
             {
                 state.epoch = next_epoch;
                 state.batch_in_epoch = next_bi;
+                state.tokens = tokens_seen;
                 checkpoint(out, &mut state, &params, &opt)?;
             }
         }

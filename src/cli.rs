@@ -44,6 +44,12 @@ pub enum Command {
     Compare(crate::report::compare::CompareArgs),
     /// Benchmark `analyze` against a peer (textstat or spaCy) timed in the same run.
     Bench(crate::bench::BenchArgs),
+    /// Build a COST command-steps dataset for a domain with an LLM (objects, commands, steps).
+    Generate {
+        /// Which stage.
+        #[command(subcommand)]
+        action: crate::generate::GenerateCmd,
+    },
 }
 
 /// `corplex syllables ...`
@@ -195,5 +201,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Report(args) => crate::report::run(&args),
         Command::Compare(args) => crate::report::compare::run(&args),
         Command::Syntax { action } => crate::syntax::commands::run(&action),
+        Command::Generate { action } => crate::generate::run(&action),
     }
 }

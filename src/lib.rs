@@ -16,6 +16,7 @@ pub mod corpus;
 pub mod cost;
 pub mod doc;
 pub mod error;
+pub mod generate;
 pub mod lm;
 pub mod metrics;
 pub mod output;

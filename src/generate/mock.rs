@@ -7,7 +7,7 @@
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use serde_json::Value;
@@ -54,6 +54,7 @@ pub struct MockServer {
     addr: SocketAddr,
     received: Arc<AtomicUsize>,
     answered: Arc<AtomicUsize>,
+    auth: Arc<Mutex<Option<String>>>,
     stop: Arc<AtomicBool>,
 }
 
@@ -123,7 +124,20 @@ fn write_response(
     s.flush()
 }
 
-fn serve(stream: TcpStream, handler: Arc<Handler>, received: Arc<AtomicUsize>, answered: Arc<AtomicUsize>) {
+struct Shared {
+    handler: Arc<Handler>,
+    received: Arc<AtomicUsize>,
+    answered: Arc<AtomicUsize>,
+    auth: Arc<Mutex<Option<String>>>,
+}
+
+fn serve(stream: TcpStream, sh: Shared) {
+    let Shared {
+        handler,
+        received,
+        answered,
+        auth,
+    } = sh;
     let _ = stream.set_nodelay(true);
     let Ok(mut out) = stream.try_clone() else {
         return;
@@ -157,6 +171,9 @@ fn serve(stream: TcpStream, handler: Arc<Handler>, received: Arc<AtomicUsize>, a
                     "content-length" => len = v.parse().unwrap_or(0),
                     "transfer-encoding" => chunked = v.eq_ignore_ascii_case("chunked"),
                     "connection" => close = v.eq_ignore_ascii_case("close"),
+                    "authorization" => {
+                        *auth.lock().unwrap_or_else(|p| p.into_inner()) = Some(v.to_string())
+                    }
                     _ => {}
                 }
             }
@@ -236,24 +253,36 @@ impl MockServer {
         let stop = Arc::new(AtomicBool::new(false));
         let received = Arc::new(AtomicUsize::new(0));
         let answered = Arc::new(AtomicUsize::new(0));
+        let auth = Arc::new(Mutex::new(None));
         let handler: Arc<Handler> = Arc::new(handler);
-        let (st, rc, an) = (stop.clone(), received.clone(), answered.clone());
+        let (st, rc, an, au) = (stop.clone(), received.clone(), answered.clone(), auth.clone());
         std::thread::spawn(move || {
             for conn in listener.incoming() {
                 if st.load(Ordering::SeqCst) {
                     break;
                 }
                 let Ok(conn) = conn else { continue };
-                let (h, rc, an) = (handler.clone(), rc.clone(), an.clone());
-                std::thread::spawn(move || serve(conn, h, rc, an));
+                let sh = Shared {
+                    handler: handler.clone(),
+                    received: rc.clone(),
+                    answered: an.clone(),
+                    auth: au.clone(),
+                };
+                std::thread::spawn(move || serve(conn, sh));
             }
         });
         Ok(MockServer {
             addr,
             received,
             answered,
+            auth,
             stop,
         })
+    }
+
+    /// The `Authorization` header of the latest request that had one.
+    pub fn last_authorization(&self) -> Option<String> {
+        self.auth.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     /// The base URL (`http://127.0.0.1:PORT/v1`).

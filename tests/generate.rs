@@ -116,10 +116,12 @@ fn script(body: &Value) -> Reply {
         k += 1;
         let kitchen = p.contains("kitchen");
         let fresh: Vec<String> = if kitchen {
-            ["Whisk", "Sponge", "Ladle", "Apron", "Spatula", "Colander", "Kettle", "Mug"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect()
+            [
+                "Whisk", "Sponge", "Ladle", "Apron", "Spatula", "Colander", "Kettle", "Mug",
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
         } else {
             tabletop_universe()
         };
@@ -174,11 +176,14 @@ fn script(body: &Value) -> Reply {
             ("PICK", "PLACE")
         };
         let mut s1 = format!("Step 1. PICK up the {target}. (ACTION: {a1} | TARGET: {target})");
-        let mut s2 = format!("Step 2. PLACE the object at the {spot}. (ACTION: {a2} | TARGET: {spot})");
+        let mut s2 =
+            format!("Step 2. PLACE the object at the {spot}. (ACTION: {a2} | TARGET: {spot})");
         let mut finish = "stop";
         match c % 10 {
             0 => s2 = format!("Step 2. PLACE the object at the {spot}."),
-            1 if !flexible => s1 = format!("Step 1. SPIN the {target}. (ACTION: SPIN | TARGET: {target})"),
+            1 if !flexible => {
+                s1 = format!("Step 1. SPIN the {target}. (ACTION: SPIN | TARGET: {target})")
+            }
             2 => return Reply::chat(""),
             3 => finish = "length",
             _ => {}
@@ -186,7 +191,7 @@ fn script(body: &Value) -> Reply {
         let mut out = String::new();
         if flexible && c % 10 != 4 {
             let mut req: Vec<String> = objects.iter().take(2).cloned().collect();
-            if c % 3 == 0 {
+            if c.is_multiple_of(3) {
                 req.push("Dish rack".into());
             }
             out.push_str(&format!("Required Objects= {:?}\n", req));
@@ -320,7 +325,13 @@ fn all_stages_fixed_domain_with_drops_and_faults() {
     ok(&corplex(&a), "faulty run");
     // Five faults, each cost one more request; the dataset is unchanged.
     assert!(bad.received() >= clean.received() + 5);
-    for f in ["Dataset.json", "dataset.jsonl", "objects.json", "commands.json", "drops.json"] {
+    for f in [
+        "Dataset.json",
+        "dataset.jsonl",
+        "objects.json",
+        "commands.json",
+        "drops.json",
+    ] {
         assert_eq!(
             read(&clean_dir.join(f)),
             read(&faulty_dir.join(f)),
@@ -346,16 +357,25 @@ fn all_stages_fixed_domain_with_drops_and_faults() {
     let steps = ds["steps"].as_array().unwrap();
     let used = ds["used_objects"].as_array().unwrap();
     let table = ds["objects_on_table"].as_array().unwrap();
-    assert!(!cmds.is_empty() && cmds.len() < 40, "some plans must be dropped");
+    assert!(
+        !cmds.is_empty() && cmds.len() < 40,
+        "some plans must be dropped"
+    );
     assert_eq!(steps.len(), cmds.len());
     for i in 0..cmds.len() {
         let u = used[i].as_array().unwrap();
         let t = table[i].as_array().unwrap();
-        assert!(t.len() == u.len() + 1 || t.len() == u.len() + 3, "record {i}: {t:?} vs {u:?}");
+        assert!(
+            t.len() == u.len() + 1 || t.len() == u.len() + 3,
+            "record {i}: {t:?} vs {u:?}"
+        );
         assert!(u.iter().all(|x| t.contains(x)));
         for s in steps[i].as_array().unwrap() {
             let s = s.as_str().unwrap();
-            assert!(s.contains("(ACTION: PICK |") || s.contains("(ACTION: PLACE |"), "{s}");
+            assert!(
+                s.contains("(ACTION: PICK |") || s.contains("(ACTION: PLACE |"),
+                "{s}"
+            );
         }
     }
     // The JSONL has one structured record per command kept.
@@ -369,7 +389,11 @@ fn all_stages_fixed_domain_with_drops_and_faults() {
 
     // Every drop has its reason counted.
     let drops = json(&clean_dir.join("drops.json"));
-    let count = |stage: &str, reason: &str| drops[stage]["dropped"][reason]["count"].as_u64().unwrap_or(0);
+    let count = |stage: &str, reason: &str| {
+        drops[stage]["dropped"][reason]["count"]
+            .as_u64()
+            .unwrap_or(0)
+    };
     assert!(count("objects", "line outside the numbered list") >= 1);
     assert!(count("objects", "object already in the list") >= 1);
     assert!(count("objects", "object outside the domain pattern") >= 1);
@@ -390,7 +414,11 @@ fn all_stages_fixed_domain_with_drops_and_faults() {
         .map(|d| d["count"].as_u64().unwrap())
         .sum();
     assert_eq!(kept, cmds.len());
-    assert_eq!(kept as u64 + dropped, 40, "every command is kept or counted as dropped");
+    assert_eq!(
+        kept as u64 + dropped,
+        40,
+        "every command is kept or counted as dropped"
+    );
 
     // The analyze COST reader reads the generated dataset in both views.
     let ds_path = clean_dir.join("Dataset.json");
@@ -413,7 +441,10 @@ fn all_stages_fixed_domain_with_drops_and_faults() {
     let i = a.iter().position(|x| *x == "7").unwrap();
     a[i] = "8";
     ok(&corplex(&a), "seed 8");
-    assert_ne!(read(&other.join("Dataset.json")), read(&clean_dir.join("Dataset.json")));
+    assert_ne!(
+        read(&other.join("Dataset.json")),
+        read(&clean_dir.join("Dataset.json"))
+    );
 }
 
 #[test]
@@ -449,12 +480,22 @@ fn stages_run_one_by_one_and_flexible_objects_fold_back() {
         .iter()
         .map(|x| x.as_str().unwrap())
         .collect();
-    assert!(all.contains(&"Dish rack"), "Required Objects fold into the list");
+    assert!(
+        all.contains(&"Dish rack"),
+        "Required Objects fold into the list"
+    );
     let drops = json(&out.join("drops.json"));
-    assert!(drops["steps"]["dropped"]["no `Required Objects=` line"]["count"].as_u64().unwrap() >= 1);
+    assert!(
+        drops["steps"]["dropped"]["no `Required Objects=` line"]["count"]
+            .as_u64()
+            .unwrap()
+            >= 1
+    );
     assert!(drops["commands"]["folded_objects"].as_u64().unwrap() >= 2);
     let used = ds["used_objects"].as_array().unwrap();
-    assert!(used.iter().any(|u| u.as_array().unwrap().iter().any(|x| x == "Dish rack")));
+    assert!(used
+        .iter()
+        .any(|u| u.as_array().unwrap().iter().any(|x| x == "Dish rack")));
 
     // A stage rerun without --resume over its own journal entries is refused.
     let again = corplex(&gen_args("steps", dom, o, &url));
@@ -466,7 +507,11 @@ fn stages_run_one_by_one_and_flexible_objects_fold_back() {
     a.push("--resume");
     let before_ds = read(&out.join("Dataset.json"));
     ok(&corplex(&a), "steps --resume");
-    assert_eq!(server.received(), before, "resume of a finished stage sends nothing");
+    assert_eq!(
+        server.received(),
+        before,
+        "resume of a finished stage sends nothing"
+    );
     assert_eq!(read(&out.join("Dataset.json")), before_ds);
 }
 
@@ -501,7 +546,10 @@ fn kill_after(k: usize, dom: &str, out: &Path, reference: &Path, cut_journal: bo
         if let Some(st) = child.try_wait().unwrap() {
             panic!("child ended before the kill point {k}: {st:?}");
         }
-        assert!(start.elapsed() < Duration::from_secs(60), "kill point {k} never reached");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "kill point {k} never reached"
+        );
         std::thread::sleep(Duration::from_millis(2));
     }
     child.kill().unwrap(); // SIGKILL
@@ -523,7 +571,13 @@ fn kill_after(k: usize, dom: &str, out: &Path, reference: &Path, cut_journal: bo
     let mut r = a.clone();
     r.push("--resume");
     ok(&corplex(&r), "resume");
-    for f in ["Dataset.json", "dataset.jsonl", "commands.json", "objects.json", "drops.json"] {
+    for f in [
+        "Dataset.json",
+        "dataset.jsonl",
+        "commands.json",
+        "objects.json",
+        "drops.json",
+    ] {
         let mut want = read(&reference.join(f));
         let mut got = read(&out.join(f));
         if f == "drops.json" {
@@ -545,7 +599,11 @@ fn kill_after(k: usize, dom: &str, out: &Path, reference: &Path, cut_journal: bo
     for line in read(&journal).lines() {
         let e: Value = serde_json::from_str(line).unwrap();
         if e.get("response").is_some() {
-            assert!(keys.insert(e["key"].as_str().unwrap().to_string()), "duplicate {}", e["key"]);
+            assert!(
+                keys.insert(e["key"].as_str().unwrap().to_string()),
+                "duplicate {}",
+                e["key"]
+            );
         }
     }
 }
@@ -599,14 +657,17 @@ fn retry_after_is_honoured_and_failures_stop_then_resume() {
     a[i] = "1";
     ok(&corplex(&a), "objects after 429");
     let t = times.lock().unwrap();
-    assert!(t[1] - t[0] >= Duration::from_millis(990), "Retry-After not honoured");
+    assert!(
+        t[1] - t[0] >= Duration::from_millis(990),
+        "Retry-After not honoured"
+    );
     drop(t);
 
     // A server that keeps failing: the run stops with exit 1 after its
     // retries, keeps what it got, and a resume against a healthy server
     // completes with the dataset of an uninterrupted run.
     let down = MockServer::start(|b, _| {
-        if prompt_of(b).contains("Step <k>.") && fnv(&prompt_of(b)) % 4 == 0 {
+        if prompt_of(b).contains("Step <k>.") && fnv(&prompt_of(b)).is_multiple_of(4) {
             Reply::Status {
                 code: 500,
                 retry_after: None,
@@ -624,7 +685,10 @@ fn retry_after_is_honoured_and_failures_stop_then_resume() {
     let r = corplex(&a);
     assert_eq!(r.status.code(), Some(1));
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(err.contains("failed after 2 retries") && err.contains("--resume"), "{err}");
+    assert!(
+        err.contains("failed after 2 retries") && err.contains("--resume"),
+        "{err}"
+    );
     assert!(!out.join("Dataset.json").exists());
     let good = MockServer::start(|b, _| script(b)).unwrap();
     let gurl = good.url();
@@ -635,7 +699,10 @@ fn retry_after_is_honoured_and_failures_stop_then_resume() {
     let mut a = gen_args("all", dom, reference.to_str().unwrap(), &gurl);
     a.extend(["--count", "20"]);
     ok(&corplex(&a), "reference");
-    assert_eq!(read(&out.join("Dataset.json")), read(&reference.join("Dataset.json")));
+    assert_eq!(
+        read(&out.join("Dataset.json")),
+        read(&reference.join("Dataset.json"))
+    );
 
     // --skip-failed drops them under a reason instead.
     let out = tmp.path().join("s");
@@ -643,7 +710,12 @@ fn retry_after_is_honoured_and_failures_stop_then_resume() {
     a.extend(["--count", "20", "--retries", "0", "--skip-failed"]);
     ok(&corplex(&a), "skip-failed");
     let drops = json(&out.join("drops.json"));
-    assert!(drops["steps"]["dropped"]["request failed after retries"]["count"].as_u64().unwrap() >= 1);
+    assert!(
+        drops["steps"]["dropped"]["request failed after retries"]["count"]
+            .as_u64()
+            .unwrap()
+            >= 1
+    );
 }
 
 #[test]
@@ -654,7 +726,10 @@ fn api_key_is_sent_but_never_written() {
     let url = server.url();
     let out = tmp.path().join("o");
     let mut a = gen_args("all", dom.to_str().unwrap(), out.to_str().unwrap(), &url);
-    let i = a.iter().position(|x| *x == "CORPLEX_TEST_NO_SUCH_KEY").unwrap();
+    let i = a
+        .iter()
+        .position(|x| *x == "CORPLEX_TEST_NO_SUCH_KEY")
+        .unwrap();
     a[i] = "CORPLEX_TEST_KEY";
     a.extend(["--count", "10"]);
     let r = Command::new(env!("CARGO_BIN_EXE_corplex"))
@@ -663,11 +738,18 @@ fn api_key_is_sent_but_never_written() {
         .output()
         .unwrap();
     ok(&r, "with key");
-    assert_eq!(server.last_authorization().as_deref(), Some("Bearer sk-test-SECRET-123"));
+    assert_eq!(
+        server.last_authorization().as_deref(),
+        Some("Bearer sk-test-SECRET-123")
+    );
     assert!(!String::from_utf8_lossy(&r.stderr).contains("SECRET"));
     for e in std::fs::read_dir(&out).unwrap() {
         let p = e.unwrap().path();
-        assert!(!read(&p).contains("SECRET"), "{} holds the key", p.display());
+        assert!(
+            !read(&p).contains("SECRET"),
+            "{} holds the key",
+            p.display()
+        );
     }
     // The OpenAI default needs a key.
     let r = corplex(&[
@@ -737,7 +819,12 @@ fn dry_run_prints_prompts_and_templates_can_be_overridden() {
     .unwrap();
     let url = server.url();
     let small = small_tabletop(tmp.path());
-    let mut a = gen_args("objects", small.to_str().unwrap(), out.to_str().unwrap(), &url);
+    let mut a = gen_args(
+        "objects",
+        small.to_str().unwrap(),
+        out.to_str().unwrap(),
+        &url,
+    );
     a.extend(["--templates", tdir.to_str().unwrap()]);
     ok(&corplex(&a), "custom templates");
     assert!(seen.load(Ordering::SeqCst));
@@ -754,24 +841,56 @@ fn dry_run_prints_prompts_and_templates_can_be_overridden() {
 #[test]
 fn bad_domain_and_missing_inputs_are_clear_errors() {
     let tmp = tempfile::tempdir().unwrap();
-    let bad = domain_copy(tmp.path(), "tabletop", &[("objects_per_prompt = 5", "objects_per_prompt = \"five\"")]);
-    let r = corplex(&["generate", "all", "--domain", bad.to_str().unwrap(), "--dry-run"]);
+    let bad = domain_copy(
+        tmp.path(),
+        "tabletop",
+        &[("objects_per_prompt = 5", "objects_per_prompt = \"five\"")],
+    );
+    let r = corplex(&[
+        "generate",
+        "all",
+        "--domain",
+        bad.to_str().unwrap(),
+        "--dry-run",
+    ]);
     assert_eq!(r.status.code(), Some(2));
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(
-        e.contains("tabletop.toml:") && (e.contains("objects_per_prompt") || e.contains("invalid type")),
+        e.contains("tabletop.toml:")
+            && (e.contains("objects_per_prompt") || e.contains("invalid type")),
         "{e}"
     );
-    let bad = domain_copy(tmp.path(), "tabletop", &[("(ACTION: PICK | TARGET: RED SQUARE BLOCK)", "(ACTION: PICK)")]);
-    let r = corplex(&["generate", "all", "--domain", bad.to_str().unwrap(), "--dry-run"]);
+    let bad = domain_copy(
+        tmp.path(),
+        "tabletop",
+        &[(
+            "(ACTION: PICK | TARGET: RED SQUARE BLOCK)",
+            "(ACTION: PICK)",
+        )],
+    );
+    let r = corplex(&[
+        "generate",
+        "all",
+        "--domain",
+        bad.to_str().unwrap(),
+        "--dry-run",
+    ]);
     assert_eq!(r.status.code(), Some(2));
     let e = String::from_utf8_lossy(&r.stderr);
-    assert!(e.contains("field `sample_steps[0].steps[0]`") && e.contains("TARGET"), "{e}");
+    assert!(
+        e.contains("field `sample_steps[0].steps[0]`") && e.contains("TARGET"),
+        "{e}"
+    );
     let dom = small_tabletop(tmp.path());
     let server = MockServer::start(|b, _| script(b)).unwrap();
     let url = server.url();
     let out = tmp.path().join("empty");
-    let r = corplex(&gen_args("steps", dom.to_str().unwrap(), out.to_str().unwrap(), &url));
+    let r = corplex(&gen_args(
+        "steps",
+        dom.to_str().unwrap(),
+        out.to_str().unwrap(),
+        &url,
+    ));
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("commands.json"));
     // A 401 stops the run at once (exit 1) instead of retrying every request.
@@ -782,7 +901,12 @@ fn bad_domain_and_missing_inputs_are_clear_errors() {
     })
     .unwrap();
     let durl = deny.url();
-    let r = corplex(&gen_args("all", dom.to_str().unwrap(), tmp.path().join("d").to_str().unwrap(), &durl));
+    let r = corplex(&gen_args(
+        "all",
+        dom.to_str().unwrap(),
+        tmp.path().join("d").to_str().unwrap(),
+        &durl,
+    ));
     assert_eq!(r.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&r.stderr).contains("401"));
     assert_eq!(deny.received(), 1);

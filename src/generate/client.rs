@@ -171,7 +171,10 @@ impl Client {
         &self.url
     }
 
-    fn once(&self, body: &[u8]) -> std::result::Result<Value, (String, bool, Option<Duration>, bool)> {
+    fn once(
+        &self,
+        body: &[u8],
+    ) -> std::result::Result<Value, (String, bool, Option<Duration>, bool)> {
         // (message, retryable, retry-after, fatal)
         let mut req = self
             .agent
@@ -215,7 +218,12 @@ impl Client {
         match serde_json::from_str::<Value>(&text) {
             Ok(v) if v.get("choices").is_some() => Ok(v),
             Ok(_) => Err(("HTTP 200 without `choices`".into(), true, None, false)),
-            Err(e) => Err((format!("HTTP 200 with malformed JSON: {e}"), true, None, false)),
+            Err(e) => Err((
+                format!("HTTP 200 with malformed JSON: {e}"),
+                true,
+                None,
+                false,
+            )),
         }
     }
 

@@ -285,10 +285,7 @@ impl Domain {
             }
             if let Some(p) = &pat {
                 if !p.is_match(&clean_name(&o.name)) {
-                    return Err(self.err(
-                        &f,
-                        format!("{:?} does not match object_pattern", o.name),
-                    ));
+                    return Err(self.err(&f, format!("{:?} does not match object_pattern", o.name)));
                 }
             }
         }
@@ -346,8 +343,8 @@ mod tests {
 
     #[test]
     fn splits_commands() {
-        let (o, i) = split_command("(Red bowl, 'Red cube'), Put the red cube in the red bowl.")
-            .unwrap();
+        let (o, i) =
+            split_command("(Red bowl, 'Red cube'), Put the red cube in the red bowl.").unwrap();
         assert_eq!(o, vec!["Red bowl", "Red cube"]);
         assert_eq!(i, "Put the red cube in the red bowl.");
         let (o, i) = split_command("[Knife, Bread] - Slice the bread").unwrap();

@@ -105,9 +105,7 @@ impl Journal {
                             e.key
                         )));
                     }
-                    replay
-                        .entry(e.key)
-                        .or_insert((e.hash, r, i as u64 + 1));
+                    replay.entry(e.key).or_insert((e.hash, r, i as u64 + 1));
                 }
             }
         }

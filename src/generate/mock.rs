@@ -60,7 +60,9 @@ pub struct MockServer {
 
 impl std::fmt::Debug for MockServer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("MockServer").field("addr", &self.addr).finish()
+        f.debug_struct("MockServer")
+            .field("addr", &self.addr)
+            .finish()
     }
 }
 
@@ -70,7 +72,13 @@ pub fn completion_json(request: &Value, content: &str, finish: &str, n: usize) -
         .as_array()
         .map(|m| {
             m.iter()
-                .map(|x| x["content"].as_str().unwrap_or("").split_whitespace().count())
+                .map(|x| {
+                    x["content"]
+                        .as_str()
+                        .unwrap_or("")
+                        .split_whitespace()
+                        .count()
+                })
                 .sum()
         })
         .unwrap_or(0);
@@ -206,8 +214,8 @@ fn serve(stream: TcpStream, sh: Shared) {
         let req: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
         let res = match handler(&req, n) {
             Reply::Chat { content, finish } => {
-                let b = serde_json::to_vec(&completion_json(&req, &content, &finish, n))
-                    .expect("JSON");
+                let b =
+                    serde_json::to_vec(&completion_json(&req, &content, &finish, n)).expect("JSON");
                 write_response(&mut out, 200, "", &b, b.len())
             }
             Reply::Status {
@@ -226,8 +234,8 @@ fn serve(stream: TcpStream, sh: Shared) {
                 return;
             }
             Reply::Truncated(content) => {
-                let b = serde_json::to_vec(&completion_json(&req, &content, "stop", n))
-                    .expect("JSON");
+                let b =
+                    serde_json::to_vec(&completion_json(&req, &content, "stop", n)).expect("JSON");
                 let _ = write_response(&mut out, 200, "", &b, b.len() / 2);
                 let _ = out.shutdown(Shutdown::Both);
                 answered.fetch_add(1, Ordering::SeqCst);
@@ -255,7 +263,12 @@ impl MockServer {
         let answered = Arc::new(AtomicUsize::new(0));
         let auth = Arc::new(Mutex::new(None));
         let handler: Arc<Handler> = Arc::new(handler);
-        let (st, rc, an, au) = (stop.clone(), received.clone(), answered.clone(), auth.clone());
+        let (st, rc, an, au) = (
+            stop.clone(),
+            received.clone(),
+            answered.clone(),
+            auth.clone(),
+        );
         std::thread::spawn(move || {
             for conn in listener.incoming() {
                 if st.load(Ordering::SeqCst) {

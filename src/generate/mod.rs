@@ -365,14 +365,22 @@ impl Pipeline {
     }
 
     /// Answer `reqs` (journal first, then the server), in input order.
-    pub fn exchange(&self, label: &str, reqs: &[Pending], rep: &mut StageReport) -> Result<Vec<Answer>> {
+    pub fn exchange(
+        &self,
+        label: &str,
+        reqs: &[Pending],
+        rep: &mut StageReport,
+    ) -> Result<Vec<Answer>> {
         if self.settings.dry_run {
             let show = reqs.len().min(5);
             for r in &reqs[..show] {
                 println!("===== {} =====\n{}", r.key, r.prompt);
             }
             if reqs.len() > show {
-                println!("===== … and {} more {label} prompts =====", reqs.len() - show);
+                println!(
+                    "===== … and {} more {label} prompts =====",
+                    reqs.len() - show
+                );
             }
             return Ok(vec![]);
         }
@@ -398,7 +406,8 @@ impl Pipeline {
             let next = AtomicUsize::new(0);
             let abort = AtomicBool::new(false);
             let fatal: Mutex<Option<Error>> = Mutex::new(None);
-            let slots: Vec<Mutex<Option<Answer>>> = (0..reqs.len()).map(|_| Mutex::new(None)).collect();
+            let slots: Vec<Mutex<Option<Answer>>> =
+                (0..reqs.len()).map(|_| Mutex::new(None)).collect();
             let workers = self.settings.concurrency.max(1).min(todo.len());
             std::thread::scope(|s| {
                 for _ in 0..workers {
@@ -413,7 +422,8 @@ impl Pipeline {
                         let (entry, ans, fatal_msg) = match client.chat(&bytes, jitter) {
                             Ok(reply) => {
                                 let u = Usage::of(&reply.body);
-                                self.prompt_tokens.fetch_add(u.prompt_tokens, Ordering::Relaxed);
+                                self.prompt_tokens
+                                    .fetch_add(u.prompt_tokens, Ordering::Relaxed);
                                 self.completion_tokens
                                     .fetch_add(u.completion_tokens, Ordering::Relaxed);
                                 let a = answer_of(&reply.body);
@@ -538,7 +548,14 @@ impl Pipeline {
                 &json!({"domain": &self.domain, "count": want - list.len(), "objects": list.names()}),
             )?;
             let key = format!("objects/{round:03}");
-            let ans = self.exchange("objects", &[Pending { key: key.clone(), prompt }], &mut rep)?;
+            let ans = self.exchange(
+                "objects",
+                &[Pending {
+                    key: key.clone(),
+                    prompt,
+                }],
+                &mut rep,
+            )?;
             if self.settings.dry_run {
                 return Ok(list);
             }
@@ -616,7 +633,15 @@ impl Pipeline {
                     rep.drop(postprocess::FAILED, &r.key, f);
                     continue;
                 }
-                st.take(&a.content, a.finish.as_deref(), &r.key, d, pattern.as_ref(), want, &mut rep);
+                st.take(
+                    &a.content,
+                    a.finish.as_deref(),
+                    &r.key,
+                    d,
+                    pattern.as_ref(),
+                    want,
+                    &mut rep,
+                );
             }
             sent += n;
             wave += 1;
@@ -812,7 +837,9 @@ fn build(args: &RunArgs, stage: Stage) -> Result<Pipeline> {
         .model
         .clone()
         .or_else(|| domain.llm.model.clone())
-        .ok_or_else(|| Error::Usage("no model: pass --model or set llm.model in the domain file".into()))?;
+        .ok_or_else(|| {
+            Error::Usage("no model: pass --model or set llm.model in the domain file".into())
+        })?;
     let mut prices = client::prices_for(&model);
     if let Some(p) = args.price_in {
         prices.input = p;
@@ -841,7 +868,9 @@ fn build(args: &RunArgs, stage: Stage) -> Result<Pipeline> {
     let client = if args.dry_run {
         None
     } else {
-        let key = std::env::var(&args.api_key_env).ok().filter(|k| !k.trim().is_empty());
+        let key = std::env::var(&args.api_key_env)
+            .ok()
+            .filter(|k| !k.trim().is_empty());
         if key.is_none() && args.base_url.trim_end_matches('/') == client::DEFAULT_BASE_URL {
             return Err(Error::Usage(format!(
                 "the OpenAI API needs a key: set ${} (or name another variable with --api-key-env)",

@@ -69,7 +69,10 @@ impl StageReport {
             s.push_str(&format!(" ({})", parts.join(", ")));
         }
         if self.folded_objects > 0 {
-            s.push_str(&format!(", {} new objects folded into the list", self.folded_objects));
+            s.push_str(&format!(
+                ", {} new objects folded into the list",
+                self.folded_objects
+            ));
         }
         s
     }
@@ -180,12 +183,7 @@ impl ObjectList {
 }
 
 /// Why a list answer's last item is not trusted.
-fn items_of(
-    text: &str,
-    finish: Option<&str>,
-    key: &str,
-    rep: &mut StageReport,
-) -> Vec<String> {
+fn items_of(text: &str, finish: Option<&str>, key: &str, rep: &mut StageReport) -> Vec<String> {
     if text.trim().is_empty() {
         rep.drop(EMPTY, key, "");
         return vec![];
@@ -226,10 +224,10 @@ pub fn take_objects(
         let name = clean_name(name.trim_matches(['\'', '"', '`']));
         if name.is_empty() {
             rep.drop("empty object name", key, &item);
-        } else if pattern.is_some_and(|p| !p.is_match(&name)) {
-            rep.drop("object outside the domain pattern", key, &name);
         } else if list.get(&name).is_some() {
             rep.drop("object already in the list", key, &name);
+        } else if pattern.is_some_and(|p| !p.is_match(&name)) {
+            rep.drop("object outside the domain pattern", key, &name);
         } else if list.len() >= want {
             rep.drop(BEYOND, key, &name);
         } else {
@@ -307,11 +305,14 @@ impl CommandState {
                 rep.drop("command with no objects", key, &item);
                 continue;
             }
-            if let Some(bad) = pattern.and_then(|p| objs.iter().find(|o| !p.is_match(o))) {
+            let unknown: Vec<&String> = objs
+                .iter()
+                .filter(|o| self.objects.get(o).is_none())
+                .collect();
+            if let Some(bad) = pattern.and_then(|p| unknown.iter().find(|o| !p.is_match(o))) {
                 rep.drop("object outside the domain pattern", key, bad);
                 continue;
             }
-            let unknown: Vec<&String> = objs.iter().filter(|o| self.objects.get(o).is_none()).collect();
             if !unknown.is_empty() && domain.mode == Mode::Fixed {
                 rep.drop("object outside the list", key, &item);
                 continue;
@@ -461,8 +462,19 @@ mod tests {
         }]);
         let mut rep = StageReport::default();
         let text = "Here you go:\n1. Green star block: light\n2) **Blue cube** - small\n3. red bowl: again\n4. Purple cube: no\n5. Yellow bowl: ok\n6. Red cube: cut";
-        take_objects(&mut list, text, Some("length"), "objects/000", pat.as_ref(), 4, &mut rep);
-        assert_eq!(list.names(), vec!["Red bowl", "Green star block", "Blue cube", "Yellow bowl"]);
+        take_objects(
+            &mut list,
+            text,
+            Some("length"),
+            "objects/000",
+            pat.as_ref(),
+            4,
+            &mut rep,
+        );
+        assert_eq!(
+            list.names(),
+            vec!["Red bowl", "Green star block", "Blue cube", "Yellow bowl"]
+        );
         assert_eq!(rep.kept, 3);
         assert_eq!(rep.dropped[NOT_LISTED].count, 1);
         assert_eq!(rep.dropped["object already in the list"].count, 1);
@@ -488,18 +500,37 @@ mod tests {
         let mut st = CommandState::new(list.clone(), &d);
         let mut rep = StageReport::default();
         let text = "1. (red cube, Red bowl), Put the red cube in the red bowl.\n2. (Red cube, Red bowl), put THE red cube in the red bowl!\n3. Put it down\n4. (Blue cube), Lift the blue cube.\n5. (Green cube), \n6. (Green cube), Move the green cube to the middle.";
-        st.take(text, None, "k", &d, d.pattern().unwrap().as_ref(), 10, &mut rep);
+        st.take(
+            text,
+            None,
+            "k",
+            &d,
+            d.pattern().unwrap().as_ref(),
+            10,
+            &mut rep,
+        );
         assert_eq!(st.commands.len(), 2);
         assert_eq!(st.commands[0].used_objects, vec!["Red cube", "Red bowl"]);
         assert_eq!(rep.dropped["near-duplicate command"].count, 1);
         assert_eq!(rep.dropped["object outside the list"].count, 1);
         assert_eq!(rep.dropped["command with empty instruction"].count, 1);
-        assert_eq!(rep.dropped["command not in `(objects), instruction` form"].count, 1);
+        assert_eq!(
+            rep.dropped["command not in `(objects), instruction` form"].count,
+            1
+        );
 
         let k = domain("kitchen");
         let mut st = CommandState::new(list, &k);
         let mut rep = StageReport::default();
-        st.take("1. (Whisk, red cube), Whisk the cube.", None, "k", &k, None, 10, &mut rep);
+        st.take(
+            "1. (Whisk, red cube), Whisk the cube.",
+            None,
+            "k",
+            &k,
+            None,
+            10,
+            &mut rep,
+        );
         assert_eq!(st.commands.len(), 1);
         assert_eq!(rep.folded_objects, 1);
         assert_eq!(st.objects.get("whisk"), Some("Whisk"));
@@ -513,8 +544,12 @@ mod tests {
         assert_eq!(p.steps.len(), 2);
         assert_eq!(p.steps[1].targets, vec!["RED BOWL"]);
         assert_eq!(parse_steps_answer("", None, &d).unwrap_err(), EMPTY);
-        assert_eq!(parse_steps_answer(ok, Some("length"), &d).unwrap_err(), TRUNCATED);
-        let no_action = "Step 1. PICK up the RED CUBE.\nStep 2. PLACE it. (ACTION: PLACE | TARGET: RED BOWL)";
+        assert_eq!(
+            parse_steps_answer(ok, Some("length"), &d).unwrap_err(),
+            TRUNCATED
+        );
+        let no_action =
+            "Step 1. PICK up the RED CUBE.\nStep 2. PLACE it. (ACTION: PLACE | TARGET: RED BOWL)";
         assert_eq!(
             parse_steps_answer(no_action, None, &d).unwrap_err(),
             StepError::NoAction.reason()
@@ -528,8 +563,12 @@ mod tests {
         let flex = "Required Objects= ['Cloth', 'Sink']\nStep 1. PICK up a cloth. (ACTION: Pick | TARGET: Cloth)";
         let p = parse_steps_answer(flex, None, &k).unwrap();
         assert_eq!(p.required.unwrap(), vec!["Cloth", "Sink"]);
-        let e = parse_steps_answer("Step 1. PICK up a cloth. (ACTION: Pick | TARGET: Cloth)", None, &k)
-            .unwrap_err();
+        let e = parse_steps_answer(
+            "Step 1. PICK up a cloth. (ACTION: Pick | TARGET: Cloth)",
+            None,
+            &k,
+        )
+        .unwrap_err();
         assert!(e.contains("Required Objects"));
     }
 }

@@ -19,7 +19,10 @@ pub const NAMES: [&str; 4] = ["objects", "commands", "steps_fixed", "steps_flexi
 
 const EMBEDDED: [(&str, &str); 4] = [
     ("objects", include_str!("../../corpora/prompts/objects.j2")),
-    ("commands", include_str!("../../corpora/prompts/commands.j2")),
+    (
+        "commands",
+        include_str!("../../corpora/prompts/commands.j2"),
+    ),
     (
         "steps_fixed",
         include_str!("../../corpora/prompts/steps_fixed.j2"),
@@ -46,9 +49,19 @@ impl std::fmt::Debug for Templates {
 }
 
 fn pylist(v: Value) -> std::result::Result<String, minijinja::Error> {
+    if v.is_undefined() {
+        return Err(minijinja::Error::new(
+            minijinja::ErrorKind::UndefinedError,
+            "pylist of an undefined value",
+        ));
+    }
     let mut items = Vec::new();
     for x in v.try_iter()? {
-        items.push(x.as_str().map(str::to_string).unwrap_or_else(|| x.to_string()));
+        items.push(
+            x.as_str()
+                .map(str::to_string)
+                .unwrap_or_else(|| x.to_string()),
+        );
     }
     Ok(crate::cost::python_list(&items))
 }
@@ -74,7 +87,10 @@ impl Templates {
                 let p = d.join(&file);
                 let t = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
                 (t, p.display().to_string())
-            } else if let Some(p) = beside.as_ref().map(|b| b.join(&file)).filter(|p| p.is_file())
+            } else if let Some(p) = beside
+                .as_ref()
+                .map(|b| b.join(&file))
+                .filter(|p| p.is_file())
             {
                 let t = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
                 (t, p.display().to_string())
@@ -117,7 +133,10 @@ mod tests {
         }
         let t = Templates::load(Some(d.path()), None).unwrap();
         let out = t
-            .render("objects", &serde_json::json!({"objects": ["Red bowl", "Green cube"]}))
+            .render(
+                "objects",
+                &serde_json::json!({"objects": ["Red bowl", "Green cube"]}),
+            )
             .unwrap();
         assert_eq!(out, "['Red bowl', 'Green cube']");
         let e = t.render("objects", &serde_json::json!({})).unwrap_err();

@@ -48,6 +48,12 @@ pub enum Command {
     Train(crate::lm::commands::TrainArgs),
     /// Plan steps for a command with a trained GPT-2 planner.
     Plan(crate::lm::commands::PlanArgs),
+    /// Build a COST command-steps dataset for a domain with an LLM (objects, commands, steps).
+    Generate {
+        /// Which stage.
+        #[command(subcommand)]
+        action: crate::generate::GenerateCmd,
+    },
 }
 
 /// `corplex syllables ...`
@@ -201,5 +207,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Syntax { action } => crate::syntax::commands::run(&action),
         Command::Train(args) => crate::lm::commands::run_train(&args),
         Command::Plan(args) => crate::lm::commands::run_plan(&args),
+        Command::Generate { action } => crate::generate::run(&action),
     }
 }

@@ -164,6 +164,7 @@ pub fn analyze_spec(
     }
     collect(&mut total, &mut in_flight, 0);
     pb.finish_and_clear();
+    crate::syntax::bert_error()?;
     if total.items == 0 {
         let loc = Location::file(&spec.paths[0]).with_field(spec.field.as_deref());
         let why = if report.skipped > 0 {

@@ -138,6 +138,10 @@ pub struct AnalyzeArgs {
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+    /// POS tagger: `perceptron` (built in) or `bert:DIR` (a local Hugging
+    /// Face BERT token-classification folder with PTB tag labels).
+    #[arg(long, default_value = "perceptron", value_name = "T")]
+    pub tagger: String,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -181,6 +185,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Analyze(args) => {
             set_threads(args.threads);
+            crate::syntax::set_tagger(&args.tagger)?;
             let results = analyze(&args)?;
             if let Some(dir) = &args.out {
                 output::write_all(dir, &results)?;

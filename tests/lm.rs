@@ -172,12 +172,21 @@ fn bert_token_classification_logits_match_transformers() {
 #[test]
 fn bert_pos_backend_tags_words_from_a_folder() {
     let pos = corplex::lm::bert::BertPos::load(&fixtures().join("bert")).unwrap();
-    let sents = vec![vec![
-        "The", "robot", "picks", "up", "the", "red", "block", ".",
-    ]];
+    // Row 0 of the fixture is exactly this sentence's WordPiece ids:
+    // [CLS] the robot pick ##s up the red block [SEP].
+    let sents = vec![vec!["The", "robot", "picks", "up", "the", "red", "block"]];
     let tags = pos.tag(&sents).unwrap();
-    assert_eq!(tags[0].len(), 8);
-    assert!(tags[0].iter().all(|&t| t < pos.labels().len()));
+    let exp =
+        candle_core::safetensors::load(fixtures().join("bert_expected.safetensors"), &Device::Cpu)
+            .unwrap();
+    let want: Vec<Vec<u32>> = exp["logits"]
+        .argmax(candle_core::D::Minus1)
+        .unwrap()
+        .to_vec2()
+        .unwrap();
+    let first_pieces = [1, 2, 3, 5, 6, 7, 8];
+    let want: Vec<usize> = first_pieces.iter().map(|&p| want[0][p] as usize).collect();
+    assert_eq!(tags[0], want);
 }
 
 /// A small command-steps dataset (JSONL of COST records) in `dir`.
@@ -418,4 +427,40 @@ fn bad_training_data_names_file_and_line() {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bad.jsonl:2"), "{err}");
+}
+
+#[test]
+fn analyze_with_the_bert_tagger() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("t.txt");
+    std::fs::write(
+        &p,
+        "The robot picks up the red block.\nPut the blue cube on the table slowly.\n",
+    )
+    .unwrap();
+    let bert = format!("bert:{}", fixtures().join("bert").display());
+    let with_bert = common::analyze_json(&[p.to_str().unwrap(), "--tagger", &bert]);
+    let with_perceptron = common::analyze_json(&[p.to_str().unwrap()]);
+    assert_eq!(with_bert[0]["words"], with_perceptron[0]["words"]);
+    assert!(with_bert[0]["entropy_vb"].is_number());
+    // The random fixture model tags differently from the trained perceptron.
+    assert_ne!(
+        (
+            with_bert[0]["entropy_nn"].clone(),
+            with_bert[0]["entropy_ad"].clone()
+        ),
+        (
+            with_perceptron[0]["entropy_nn"].clone(),
+            with_perceptron[0]["entropy_ad"].clone()
+        )
+    );
+    let o = common::corplex(&[
+        "analyze",
+        p.to_str().unwrap(),
+        "--tagger",
+        "bert:/nonexistent",
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no config.json"));
 }

@@ -55,6 +55,9 @@ pub struct CompareArgs {
     /// Registry file.
     #[arg(long, value_name = "FILE")]
     pub registry: Option<PathBuf>,
+    /// POS tagger: `perceptron` (built in) or `bert:DIR`.
+    #[arg(long, default_value = "perceptron", value_name = "T")]
+    pub tagger: String,
 }
 
 /// Per-item contributions, so metrics can be recomputed on resamples.
@@ -303,6 +306,7 @@ fn fmt_cell(metric: &str, v: f64, ci: Option<(f64, f64)>) -> String {
 
 /// Run `corplex compare`.
 pub fn run(args: &CompareArgs) -> Result<()> {
+    crate::syntax::set_tagger(&args.tagger)?;
     let settings = Settings::default();
     let cx = settings.context()?;
     let root = crate::bench::data_root(args.data.as_deref());

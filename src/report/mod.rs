@@ -40,6 +40,9 @@ pub struct ReportArgs {
     /// Registry file.
     #[arg(long, value_name = "FILE")]
     pub registry: Option<PathBuf>,
+    /// POS tagger: `perceptron` (built in) or `bert:DIR`.
+    #[arg(long, default_value = "perceptron", value_name = "T")]
+    pub tagger: String,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -231,6 +234,7 @@ pub fn write_plots(out: &Path, rows: &[Row]) -> Result<()> {
 
 /// Run `corplex report`.
 pub fn run(args: &ReportArgs) -> Result<()> {
+    crate::syntax::set_tagger(&args.tagger)?;
     let root = crate::bench::data_root(args.data.as_deref());
     let reg = Registry::load(&args.registry.clone().unwrap_or_else(registry::default_path))?;
     let (results, missing) = analyze_registry(&reg, &root, None, args.quiet)?;

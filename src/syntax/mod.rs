@@ -58,12 +58,72 @@ pub fn models_dir() -> PathBuf {
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("models"))
 }
 
-/// A tagger and a parser.
+/// A tagger and a parser, optionally with a transformer tagger in front.
 pub struct Pipeline {
     /// The tagger.
     pub tagger: Tagger,
     /// The parser.
     pub parser: Parser,
+    /// A BERT token classifier that replaces the perceptron's tags
+    /// (`--tagger bert:DIR`), with each of its labels mapped to the
+    /// perceptron's (XPOS, UPOS) class of the same XPOS.
+    pub bert: Option<(crate::lm::bert::BertPos, Vec<u16>)>,
+}
+
+/// Which tagger `analyze`/`report` use: `perceptron` (built in) or
+/// `bert:DIR` (a local Hugging Face BERT token-classification folder).
+static TAGGER_SPEC: OnceLock<Option<PathBuf>> = OnceLock::new();
+
+/// Choose the tagger of [`Pipeline::global`] (before its first use).
+pub fn set_tagger(spec: &str) -> Result<()> {
+    let choice = match spec {
+        "perceptron" | "" => None,
+        s => match s.strip_prefix("bert:") {
+            Some(dir) => {
+                let d = PathBuf::from(dir);
+                for f in ["config.json", "model.safetensors"] {
+                    if !d.join(f).is_file() {
+                        return Err(Error::Usage(format!(
+                            "--tagger bert:{dir}: no {f} there (a Hugging Face BERT token-classification folder)"
+                        )));
+                    }
+                }
+                Some(d)
+            }
+            None => {
+                return Err(Error::Usage(format!(
+                    "--tagger `{s}`: expected `perceptron` or `bert:DIR`"
+                )))
+            }
+        },
+    };
+    if TAGGER_SPEC.set(choice.clone()).is_err() && TAGGER_SPEC.get() != Some(&choice) {
+        return Err(Error::Usage("the tagger is already chosen".into()));
+    }
+    Ok(())
+}
+
+/// The first failure of the BERT tagger inside a parallel run (reported by
+/// [`bert_error`] when the run ends, instead of a panic in a worker).
+static BERT_ERROR: OnceLock<String> = OnceLock::new();
+
+/// The BERT tagger's first failure, if any.
+pub fn bert_error() -> Result<()> {
+    match BERT_ERROR.get() {
+        Some(e) => Err(Error::Other(format!("BERT tagger: {e}"))),
+        None => Ok(()),
+    }
+}
+
+/// PTB spellings that BERT POS checkpoints use differently from EWT.
+fn xpos_alias(label: &str) -> &str {
+    match label {
+        "(" => "-LRB-",
+        ")" => "-RRB-",
+        "\"\"" => "''",
+        "HYPH" | "-" => "HYPH",
+        other => other,
+    }
 }
 
 impl Pipeline {
@@ -76,15 +136,46 @@ impl Pipeline {
         Ok(Pipeline {
             tagger: t?,
             parser: p?,
+            bert: None,
         })
+    }
+
+    /// Put a BERT POS tagger in front (its tags feed the parser and the
+    /// metrics). Labels that are not an XPOS the parser knows are an error.
+    pub fn with_bert(mut self, dir: &Path) -> Result<Pipeline> {
+        let bert = crate::lm::bert::BertPos::load(dir)?;
+        let mut map = Vec::new();
+        for l in bert.labels() {
+            let x = xpos_alias(l);
+            let c = self
+                .tagger
+                .classes
+                .iter()
+                .position(|(xp, _)| xp == x)
+                .ok_or_else(|| {
+                    Error::Usage(format!(
+                        "{}: label `{l}` is not a Penn Treebank tag the parser knows",
+                        dir.join("config.json").display()
+                    ))
+                })?;
+            map.push(c as u16);
+        }
+        self.bert = Some((bert, map));
+        Ok(self)
     }
 
     /// The default pipeline, loaded once.
     pub fn global() -> Result<&'static Pipeline> {
         static P: OnceLock<std::result::Result<Pipeline, String>> = OnceLock::new();
-        P.get_or_init(|| Pipeline::load(&models_dir()).map_err(|e| e.to_string()))
-            .as_ref()
-            .map_err(|e| Error::Other(format!("cannot load the syntax models: {e}")))
+        P.get_or_init(|| {
+            let p = Pipeline::load(&models_dir()).map_err(|e| e.to_string())?;
+            match TAGGER_SPEC.get().cloned().flatten() {
+                Some(dir) => p.with_bert(&dir).map_err(|e| e.to_string()),
+                None => Ok(p),
+            }
+        })
+        .as_ref()
+        .map_err(|e| Error::Other(format!("cannot load the syntax models: {e}")))
     }
 
     /// Tag and parse every sentence of a document, filling its syntax layer.
@@ -95,10 +186,34 @@ impl Pipeline {
             heads: Vec::with_capacity(n),
             labels: Vec::with_capacity(n),
         };
-        for &(a, b) in &doc.sents {
+        let bert_tags = self.bert.as_ref().map(|(bert, map)| {
+            let sents: Vec<Vec<&str>> = doc
+                .sents
+                .iter()
+                .map(|&(a, b)| {
+                    (a as usize..b as usize)
+                        .map(|i| doc.token_text(i))
+                        .collect()
+                })
+                .collect();
+            match bert.tag(&sents) {
+                Ok(t) => t
+                    .into_iter()
+                    .map(|s| s.into_iter().map(|l| map[l]).collect::<Vec<u16>>())
+                    .collect(),
+                Err(e) => {
+                    let _ = BERT_ERROR.set(e.to_string());
+                    Vec::new()
+                }
+            }
+        });
+        for (si, &(a, b)) in doc.sents.iter().enumerate() {
             let (a, b) = (a as usize, b as usize);
             let words: Vec<&str> = (a..b).map(|i| doc.token_text(i)).collect();
-            let tags = self.tagger.tag(&words);
+            let tags = match bert_tags.as_ref().and_then(|t| t.get(si)) {
+                Some(t) => t.clone(),
+                None => self.tagger.tag(&words),
+            };
             let xpos: Vec<&str> = tags.iter().map(|&t| self.tagger.xpos(t)).collect();
             let p = self.parser.parse(&words, &xpos);
             for (k, &t) in tags.iter().enumerate() {

@@ -44,6 +44,14 @@ pub enum Command {
     Compare(crate::report::compare::CompareArgs),
     /// Benchmark `analyze` against a peer (textstat or spaCy) timed in the same run.
     Bench(crate::bench::BenchArgs),
+    /// The symbolic tabletop world: generate a dataset with plans proven by execution.
+    World {
+        /// What to do.
+        #[command(subcommand)]
+        action: crate::world::WorldCmd,
+    },
+    /// Score plans (from a model or a JSONL file) against a COST dataset: success, executability, format, grounding.
+    Evaluate(crate::world::evaluate::EvaluateArgs),
 }
 
 /// `corplex syllables ...`
@@ -195,5 +203,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Report(args) => crate::report::run(&args),
         Command::Compare(args) => crate::report::compare::run(&args),
         Command::Syntax { action } => crate::syntax::commands::run(&action),
+        Command::World { action } => crate::world::run(&action),
+        Command::Evaluate(args) => crate::world::evaluate::run(&args),
     }
 }

@@ -22,6 +22,7 @@ pub mod output;
 pub mod report;
 pub mod syntax;
 pub mod text;
+pub mod world;
 
 pub use doc::Doc;
 pub use error::{Error, Result};

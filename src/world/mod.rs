@@ -1,0 +1,222 @@
+//! The symbolic tabletop world: a judge for tabletop plans.
+//!
+//! The study's tabletop domain — coloured blocks of several shapes, cubes and
+//! bowls, pick-and-place only — as a state that plans execute on:
+//! [`objects`] (what is on the table), [`state`] (locations, the gripper,
+//! `PICK`/`PLACE`, the first illegal step), [`task`] (command families: goal
+//! predicates and a reference planner), [`phrasing`] (how commands are worded
+//! and parsed back to goals), [`generate`] (the COST train/test dataset with
+//! plans proven by execution) and [`evaluate`] (scoring any planner's raw
+//! output). [`OracleGenerator`] serves the reference planner behind the
+//! [`Generator`] seam (wiring and load tests of `serve`).
+
+pub mod evaluate;
+pub mod generate;
+pub mod objects;
+pub mod phrasing;
+pub mod state;
+pub mod task;
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+
+use crate::cost::Step;
+use crate::error::Result;
+use crate::lm::{FinishReason, Generation, Generator, Sampling};
+
+pub use objects::{Colour, Kind, Obj, Shape};
+pub use state::{Illegal, Pos, Region, StepFailure, Target, World};
+pub use task::{Family, Selector, Task};
+
+/// Parse a Python-style list of quoted strings (`['A', "B's"]`), as the
+/// study writes objects lists.
+pub fn parse_python_list(text: &str) -> Option<Vec<String>> {
+    let t = text.trim();
+    let inner = t.strip_prefix('[')?.strip_suffix(']')?;
+    let mut out = Vec::new();
+    let mut chars = inner.chars().peekable();
+    loop {
+        while chars.peek().is_some_and(|c| c.is_whitespace() || *c == ',') {
+            chars.next();
+        }
+        let Some(q) = chars.next() else { break };
+        if q != '\'' && q != '"' {
+            return None;
+        }
+        let mut s = String::new();
+        loop {
+            match chars.next()? {
+                '\\' => s.push(chars.next()?),
+                c if c == q => break,
+                c => s.push(c),
+            }
+        }
+        out.push(s.trim().to_string());
+    }
+    Some(out)
+}
+
+/// The objects list and command of a planner prompt
+/// (`<|sos|>Objects= [...]\nCommand= ...\nAction Step= \n`; the `<|sos|>` and
+/// the `Action Step=` line are optional).
+pub fn parse_prompt(prompt: &str) -> Option<(Vec<String>, String)> {
+    let mut objects = None;
+    let mut command = None;
+    for line in prompt.lines() {
+        let l = line.trim().trim_start_matches(crate::cost::SOS).trim();
+        if let Some(rest) = strip_key(l, "objects") {
+            objects = parse_python_list(rest);
+        } else if let Some(rest) = strip_key(l, "command") {
+            command = Some(rest.trim().to_string());
+        }
+    }
+    Some((objects?, command?))
+}
+
+fn strip_key<'a>(line: &'a str, key: &str) -> Option<&'a str> {
+    let head = line.get(..key.len())?;
+    if !head.eq_ignore_ascii_case(key) {
+        return None;
+    }
+    line[key.len()..].trim_start().strip_prefix(['=', ':'])
+}
+
+/// The objects of a table, when every name is a tabletop object and none
+/// repeats.
+pub fn table_objects(names: &[String]) -> Option<Vec<Obj>> {
+    let mut v: Vec<Obj> = Vec::with_capacity(names.len());
+    for n in names {
+        let o = Obj::parse(n)?;
+        if v.contains(&o) {
+            return None;
+        }
+        v.push(o);
+    }
+    Some(v)
+}
+
+/// The world's reading of a command on a table: its task, phrasing and
+/// reference plan.
+#[derive(Debug, Clone)]
+pub struct Reading {
+    /// The objects on the table.
+    pub table: Vec<Obj>,
+    /// The task.
+    pub task: Task,
+    /// The phrasing id (`family/frame/verb`).
+    pub phrasing: &'static str,
+    /// The reference plan.
+    pub plan: Vec<Step>,
+}
+
+/// Read a command on a table (`None` when an object is not a tabletop
+/// object, no phrasing matches, or the task does not apply to the table).
+pub fn read_command(objects: &[String], command: &str, family: Option<Family>) -> Option<Reading> {
+    let table = table_objects(objects)?;
+    let (task, p) = phrasing::parse_command(command, family)?;
+    let plan = task.plan(&table)?;
+    Some(Reading {
+        table,
+        task,
+        phrasing: p.id.as_str(),
+        plan,
+    })
+}
+
+/// The world's reference planner as a [`Generator`]: it reads the prompt's
+/// objects and command and answers the reference plan (an empty completion
+/// when the world cannot read the prompt). Tokens are counted as
+/// whitespace-separated words.
+#[derive(Debug, Clone, Default)]
+pub struct OracleGenerator;
+
+impl Generator for OracleGenerator {
+    fn generate(&self, prompts: &[String], sampling: &Sampling) -> Result<Vec<Generation>> {
+        Ok(prompts
+            .iter()
+            .map(|p| {
+                let text = parse_prompt(p)
+                    .and_then(|(o, c)| read_command(&o, &c, None))
+                    .map(|r| {
+                        r.plan
+                            .iter()
+                            .map(Step::line)
+                            .collect::<Vec<_>>()
+                            .join("\n")
+                    })
+                    .unwrap_or_default();
+                let words: Vec<&str> = text.split_whitespace().collect();
+                let (text, finish) = if words.len() > sampling.max_new_tokens {
+                    (
+                        words[..sampling.max_new_tokens].join(" "),
+                        FinishReason::Length,
+                    )
+                } else {
+                    (text.clone(), FinishReason::Stop)
+                };
+                Generation {
+                    completion_tokens: text.split_whitespace().count(),
+                    prompt_tokens: p.split_whitespace().count(),
+                    text,
+                    finish_reason: finish,
+                }
+            })
+            .collect())
+    }
+
+    fn count_tokens(&self, text: &str) -> Result<usize> {
+        Ok(text.split_whitespace().count())
+    }
+
+    fn context_len(&self) -> usize {
+        4096
+    }
+}
+
+/// `corplex world ...`
+#[derive(Debug, Subcommand)]
+pub enum WorldCmd {
+    /// Generate the tabletop COST dataset (train.json, test.json, split.json) with plans proven by execution.
+    Generate(GenerateArgs),
+}
+
+/// `corplex world generate`
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Items in all (train plus test).
+    #[arg(long, default_value_t = 5000)]
+    pub n: usize,
+    /// Seed: the same seed gives byte-identical files.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Share of the items in the test split.
+    #[arg(long, default_value_t = 0.1)]
+    pub test_fraction: f64,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// Run `corplex world ...`.
+pub fn run(cmd: &WorldCmd) -> Result<()> {
+    match cmd {
+        WorldCmd::Generate(a) => {
+            let t = std::time::Instant::now();
+            let g = generate::generate(a.n, a.seed, a.test_fraction)?;
+            generate::write(&g, &a.out)?;
+            eprintln!(
+                "corplex: wrote {} train and {} test items ({} families) to {} in {:.2}s",
+                g.train.records.len(),
+                g.test.records.len(),
+                Family::ALL.len(),
+                a.out.display(),
+                t.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

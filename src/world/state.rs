@@ -395,15 +395,8 @@ impl World {
     }
 
     fn resolve_target(&self, text: &str) -> Result<(Target, Option<usize>), Illegal> {
-        let t = Target::parse(text).ok_or_else(|| {
-            if Obj::parse(text).is_some() {
-                Illegal::UnknownLocation(text.trim().to_string())
-            } else if words(text).len() <= 4 && looks_like_object(text) {
-                Illegal::UnknownObject(text.trim().to_string())
-            } else {
-                Illegal::UnknownLocation(text.trim().to_string())
-            }
-        })?;
+        let t = Target::parse(text)
+            .ok_or_else(|| Illegal::UnknownLocation(text.trim().to_string()))?;
         let obj = match t {
             Target::In(o) | Target::On(o) | Target::NextTo(o) => Some(o),
             _ => None,
@@ -511,15 +504,6 @@ impl World {
         }
         Ok(())
     }
-}
-
-fn looks_like_object(text: &str) -> bool {
-    let w = words(text);
-    w.iter().any(|x| {
-        matches!(x.as_str(), "block" | "cube" | "bowl")
-            || super::objects::Colour::parse(x).is_some()
-            || super::objects::Shape::parse(x).is_some()
-    })
 }
 
 /// The canonical `PICK` step of the reference plans.

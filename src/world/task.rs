@@ -435,23 +435,29 @@ impl Task {
 
     /// Check the goal on a final state; the error says what is wrong.
     pub fn check(&self, w: &World) -> Result<(), String> {
-        let table = &w.objects;
-        let Some(involved) = self.involved(table) else {
-            return Err("the command does not apply to these objects".into());
-        };
-        if let Some(h) = w.holding {
-            return Err(format!(
-                "the plan ends holding the {}",
-                w.objects[h].lower()
-            ));
-        }
-        for (i, o) in table.iter().enumerate() {
+        self.check_goal(w)?;
+        let involved = self.involved(&w.objects).unwrap_or_default();
+        for (i, o) in w.objects.iter().enumerate() {
             if w.moved[i] && !involved.contains(o) {
                 return Err(format!(
                     "moved the {}, which the command does not involve",
                     o.lower()
                 ));
             }
+        }
+        Ok(())
+    }
+
+    fn check_goal(&self, w: &World) -> Result<(), String> {
+        let table = &w.objects;
+        if self.moves(table).is_none() {
+            return Err("the command does not apply to these objects".into());
+        }
+        if let Some(h) = w.holding {
+            return Err(format!(
+                "the plan ends holding the {}",
+                w.objects[h].lower()
+            ));
         }
         let idx = |o: &Obj| w.index(*o).expect("involved objects are on the table");
         let name = |o: &Obj| o.lower();

@@ -52,6 +52,10 @@ pub enum Command {
     },
     /// Score plans (from a model or a JSONL file) against a COST dataset: success, executability, format, grounding.
     Evaluate(crate::world::evaluate::EvaluateArgs),
+    /// Serve a planner over an OpenAI-compatible HTTP API (/v1/completions, /v1/chat/completions, /health).
+    Serve(crate::serve::ServeArgs),
+    /// Load-test a running `serve`: requests/s and p50/p90/p99 latency from concurrent keep-alive clients.
+    ServeBench(crate::serve::ServeBenchArgs),
 }
 
 /// `corplex syllables ...`
@@ -205,5 +209,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Syntax { action } => crate::syntax::commands::run(&action),
         Command::World { action } => crate::world::run(&action),
         Command::Evaluate(args) => crate::world::evaluate::run(&args),
+        Command::Serve(args) => crate::serve::run(&args),
+        Command::ServeBench(args) => crate::serve::run_bench(&args),
     }
 }

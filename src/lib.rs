@@ -20,6 +20,7 @@ pub mod lm;
 pub mod metrics;
 pub mod output;
 pub mod report;
+pub mod serve;
 pub mod syntax;
 pub mod text;
 pub mod world;

@@ -3,14 +3,15 @@
 //!
 //! `POST /v1/completions` and `POST /v1/chat/completions` answer in the
 //! OpenAI schema; `GET /health` reports the queue; `GET /v1/models` lists the
-//! model. A pool of HTTP workers parses and checks requests (body size →
-//! 413, `max_tokens` and context length → 400, a full queue → 503) and
-//! queues them; one batcher thread gathers queued requests for up to
-//! `batch_wait` or `max_batch` prompts, calls [`Generator::generate`] once
-//! per batch (per distinct sampling setting) and hands each request its
-//! completions. [`Server::shutdown`] (and SIGINT/SIGTERM in
-//! [`Server::run_until_signal`]) stops taking requests, answers the ones
-//! already accepted and returns.
+//! model. The HTTP/1.1 layer is std only: one thread per connection
+//! (keep-alive; at most `max_connections`, more get 503), each response
+//! written in one piece. Connections check requests (body size → 413,
+//! `max_tokens` and context length → 400, a full queue → 503) and queue
+//! them; one batcher thread gathers queued requests for up to `batch_wait`
+//! or `max_batch` prompts, calls [`Generator::generate`] once per batch (per
+//! distinct sampling setting) and hands each request its completions.
+//! [`Server::shutdown`] (and SIGINT/SIGTERM in [`Server::run_until_signal`])
+//! stops taking connections, answers the requests already read and returns.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
@@ -35,8 +36,8 @@ pub struct ServeConfig {
     pub addr: String,
     /// The model name reported in responses.
     pub model_name: String,
-    /// HTTP worker threads (requests parsed and answered concurrently).
-    pub workers: usize,
+    /// Most open connections (one thread each; more get 503).
+    pub max_connections: usize,
     /// Most prompts per generator call.
     pub max_batch: usize,
     /// How long the batcher waits for more requests once it has one.
@@ -56,7 +57,7 @@ impl Default for ServeConfig {
         ServeConfig {
             addr: "127.0.0.1:8080".into(),
             model_name: "corplex-planner".into(),
-            workers: 8,
+            max_connections: 64,
             max_batch: 16,
             batch_wait: Duration::from_millis(2),
             max_queue: 256,
@@ -96,29 +97,28 @@ struct Ctx {
     stats: Arc<Stats>,
     queue: SyncSender<Job>,
     next_id: AtomicU64,
-    shutting_down: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+    connections: AtomicUsize,
 }
 
 /// A running server.
 pub struct Server {
     addr: SocketAddr,
-    http: Arc<tiny_http::Server>,
     stop: Arc<AtomicBool>,
-    workers: Vec<JoinHandle<()>>,
+    acceptor: Option<JoinHandle<()>>,
+    connections: Arc<Mutex<Vec<JoinHandle<()>>>>,
     batcher: Option<JoinHandle<()>>,
     stats: Arc<Stats>,
 }
 
 impl Server {
-    /// Bind and start the workers and the batcher.
+    /// Bind and start the acceptor and the batcher.
     pub fn start(gen: Arc<dyn Generator>, cfg: ServeConfig) -> Result<Server> {
-        let http = tiny_http::Server::from_listener(listen(&cfg.addr)?, None)
+        let listener = std::net::TcpListener::bind(&cfg.addr)
             .map_err(|e| Error::Usage(format!("cannot listen on {}: {e}", cfg.addr)))?;
-        let addr = http
-            .server_addr()
-            .to_ip()
-            .ok_or_else(|| Error::Other("the server has no IP address".into()))?;
-        let http = Arc::new(http);
+        let addr = listener
+            .local_addr()
+            .map_err(|e| Error::Other(format!("no local address: {e}")))?;
         let stats = Arc::new(Stats::default());
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = mpsc::sync_channel::<Job>(cfg.max_queue.max(1));
@@ -132,40 +132,27 @@ impl Server {
                 .map_err(|e| Error::Other(format!("cannot start the batcher: {e}")))?
         };
         let ctx = Arc::new(Ctx {
-            cfg: cfg.clone(),
+            cfg,
             gen,
             stats: Arc::clone(&stats),
             queue: tx,
             next_id: AtomicU64::new(1),
-            shutting_down: Arc::clone(&stop),
+            stop: Arc::clone(&stop),
+            connections: AtomicUsize::new(0),
         });
-        let mut workers = Vec::new();
-        for i in 0..cfg.workers.max(1) {
-            let http = Arc::clone(&http);
-            let ctx = Arc::clone(&ctx);
-            let stop = Arc::clone(&stop);
-            let h = std::thread::Builder::new()
-                .name(format!("serve-worker-{i}"))
-                .spawn(move || {
-                    while !stop.load(Ordering::SeqCst) {
-                        if let Ok(Some(req)) = http.recv_timeout(Duration::from_millis(50)) {
-                            handle(req, &ctx);
-                        }
-                    }
-                    // Answer what was accepted before the stop.
-                    while let Ok(Some(req)) = http.try_recv() {
-                        handle(req, &ctx);
-                    }
-                })
-                .map_err(|e| Error::Other(format!("cannot start a worker: {e}")))?;
-            workers.push(h);
-        }
-        drop(ctx);
+        let connections: Arc<Mutex<Vec<JoinHandle<()>>>> = Arc::default();
+        let acceptor = {
+            let conns = Arc::clone(&connections);
+            std::thread::Builder::new()
+                .name("serve-accept".into())
+                .spawn(move || accept_loop(listener, ctx, conns))
+                .map_err(|e| Error::Other(format!("cannot start the acceptor: {e}")))?
+        };
         Ok(Server {
             addr,
-            http,
             stop,
-            workers,
+            acceptor: Some(acceptor),
+            connections,
             batcher: Some(batcher),
             stats,
         })
@@ -181,28 +168,32 @@ impl Server {
         &self.stats
     }
 
-    /// Stop taking requests, answer those already accepted, and return when
-    /// every thread has ended (the listening socket is closed).
+    /// Stop taking connections and requests, answer the requests already
+    /// read, and return when every thread has ended (the listening socket is
+    /// closed).
     pub fn shutdown(mut self) {
         self.stop.store(true, Ordering::SeqCst);
-        for w in self.workers.drain(..) {
-            let _ = w.join();
+        // Wake the acceptor blocked in accept().
+        let _ = TcpStream::connect_timeout(&self.addr, Duration::from_secs(1));
+        if let Some(a) = self.acceptor.take() {
+            let _ = a.join();
         }
-        // The workers held the queue's senders: the batcher ends once it has
-        // answered every queued job.
+        let conns: Vec<JoinHandle<()>> =
+            std::mem::take(&mut *self.connections.lock().expect("connections"));
+        for c in conns {
+            let _ = c.join();
+        }
+        // The connections held the queue's senders: the batcher ends once it
+        // has answered every queued job.
         if let Some(b) = self.batcher.take() {
             let _ = b.join();
         }
-        drop(self.http);
     }
 
     /// Serve until SIGINT or SIGTERM, then shut down gracefully.
     pub fn run_until_signal(self) -> Result<()> {
         let flag = Arc::new(AtomicBool::new(false));
-        for sig in [
-            signal_hook::consts::SIGINT,
-            signal_hook::consts::SIGTERM,
-        ] {
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
             signal_hook::flag::register(sig, Arc::clone(&flag))
                 .map_err(|e| Error::Other(format!("cannot handle signal {sig}: {e}")))?;
         }
@@ -220,20 +211,213 @@ impl Server {
     }
 }
 
-/// A listening socket with TCP_NODELAY set, which accepted connections
-/// inherit: the HTTP library writes a response's head and body through a
-/// 1 KiB buffer, and with Nagle's algorithm a response over 1 KiB would wait
-/// for the client's delayed ACK (about 40 ms).
-fn listen(addr: &str) -> Result<std::net::TcpListener> {
-    use socket2::{Domain, Protocol, Socket, Type};
-    let sa = resolve_url(addr)?;
-    let err = |e: std::io::Error| Error::Usage(format!("cannot listen on {addr}: {e}"));
-    let sock = Socket::new(Domain::for_address(sa), Type::STREAM, Some(Protocol::TCP)).map_err(err)?;
-    sock.set_reuse_address(true).map_err(err)?;
-    sock.set_tcp_nodelay(true).map_err(err)?;
-    sock.bind(&sa.into()).map_err(err)?;
-    sock.listen(1024).map_err(err)?;
-    Ok(sock.into())
+fn accept_loop(
+    listener: std::net::TcpListener,
+    ctx: Arc<Ctx>,
+    conns: Arc<Mutex<Vec<JoinHandle<()>>>>,
+) {
+    for stream in listener.incoming() {
+        if ctx.stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let Ok(stream) = stream else { continue };
+        let _ = stream.set_nodelay(true);
+        let mut list = conns.lock().expect("connections");
+        list.retain(|h| !h.is_finished());
+        if ctx.connections.load(Ordering::SeqCst) >= ctx.cfg.max_connections.max(1) {
+            drop(list);
+            ctx.stats.rejected.fetch_add(1, Ordering::SeqCst);
+            let body = error_body("overloaded", None, "too many open connections; retry later");
+            let _ = write_response(&stream, 503, &body, true);
+            continue;
+        }
+        ctx.connections.fetch_add(1, Ordering::SeqCst);
+        let c = Arc::clone(&ctx);
+        match std::thread::Builder::new()
+            .name("serve-conn".into())
+            .spawn(move || {
+                connection(stream, &c);
+                c.connections.fetch_sub(1, Ordering::SeqCst);
+            }) {
+            Ok(h) => list.push(h),
+            Err(_) => {
+                ctx.connections.fetch_sub(1, Ordering::SeqCst);
+            }
+        }
+    }
+    // Dropping the listener closes the socket.
+}
+
+/// The idle poll of a keep-alive connection (to notice a shutdown).
+const IDLE_TICK: Duration = Duration::from_millis(100);
+/// A keep-alive connection idle this long is closed.
+const IDLE_LIMIT: Duration = Duration::from_secs(60);
+/// Longest request head.
+const MAX_HEAD: usize = 16 * 1024;
+
+fn reason_phrase(status: u16) -> &'static str {
+    match status {
+        100 => "Continue",
+        200 => "OK",
+        400 => "Bad Request",
+        404 => "Not Found",
+        405 => "Method Not Allowed",
+        408 => "Request Timeout",
+        411 => "Length Required",
+        413 => "Payload Too Large",
+        431 => "Request Header Fields Too Large",
+        500 => "Internal Server Error",
+        503 => "Service Unavailable",
+        _ => "Unknown",
+    }
+}
+
+fn error_body(kind: &str, param: Option<&str>, message: &str) -> Value {
+    json!({"error": {"message": message, "type": kind, "param": param, "code": null}})
+}
+
+/// Head and body in one write.
+fn write_response(
+    mut s: &TcpStream,
+    status: u16,
+    body: &Value,
+    close: bool,
+) -> std::io::Result<()> {
+    let b = body.to_string();
+    let mut out = format!(
+        "HTTP/1.1 {status} {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: {}\r\n\r\n",
+        reason_phrase(status),
+        b.len(),
+        if close { "close" } else { "keep-alive" }
+    );
+    out.push_str(&b);
+    s.write_all(out.as_bytes())?;
+    s.flush()
+}
+
+/// Serve one connection: requests in order, keep-alive unless the client
+/// asks to close, until the client leaves, the connection idles past
+/// [`IDLE_LIMIT`] or the server stops.
+fn connection(stream: TcpStream, ctx: &Ctx) {
+    let Ok(read_half) = stream.try_clone() else {
+        return;
+    };
+    let mut r = BufReader::new(read_half);
+    loop {
+        // The head, polled so that an idle connection notices a shutdown.
+        let _ = stream.set_read_timeout(Some(IDLE_TICK));
+        let mut head: Vec<u8> = Vec::new();
+        let mut idle = Duration::ZERO;
+        loop {
+            match r.read_until(b'\n', &mut head) {
+                Ok(0) => return,
+                Ok(_) => {
+                    if head == b"\r\n" || head == b"\n" {
+                        head.clear(); // stray blank line between requests
+                        continue;
+                    }
+                    if head.ends_with(b"\r\n\r\n") || head.ends_with(b"\n\n") {
+                        break;
+                    }
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    if head.is_empty() {
+                        idle += IDLE_TICK;
+                        if ctx.stop.load(Ordering::SeqCst) || idle >= IDLE_LIMIT {
+                            return;
+                        }
+                    } else if idle >= IDLE_LIMIT {
+                        return;
+                    } else {
+                        idle += IDLE_TICK;
+                    }
+                }
+                Err(_) => return,
+            }
+            if head.len() > MAX_HEAD {
+                let body = error_body("invalid_request_error", None, "request head too large");
+                let _ = write_response(&stream, 431, &body, true);
+                return;
+            }
+        }
+        let _ = stream.set_read_timeout(Some(Duration::from_secs(30)));
+        let text = String::from_utf8_lossy(&head);
+        let mut lines = text.lines();
+        let request_line = lines.next().unwrap_or("");
+        let mut parts = request_line.split_whitespace();
+        let (method, target, version) = (
+            parts.next().unwrap_or("").to_string(),
+            parts.next().unwrap_or("").to_string(),
+            parts.next().unwrap_or("").to_string(),
+        );
+        if method.is_empty() || !target.starts_with('/') || !version.starts_with("HTTP/1.") {
+            let body = error_body("invalid_request_error", None, "malformed request line");
+            let _ = write_response(&stream, 400, &body, true);
+            return;
+        }
+        let (mut length, mut chunked, mut expect) = (None, false, false);
+        let mut close = version == "HTTP/1.0";
+        for l in lines {
+            let Some((k, v)) = l.split_once(':') else {
+                continue;
+            };
+            let (k, v) = (k.trim().to_ascii_lowercase(), v.trim().to_ascii_lowercase());
+            match k.as_str() {
+                "content-length" => length = v.parse::<usize>().ok().or(Some(usize::MAX)),
+                "transfer-encoding" => chunked = v != "identity",
+                "connection" => close = v.contains("close") || (close && !v.contains("keep-alive")),
+                "expect" => expect = v.contains("100-continue"),
+                _ => {}
+            }
+        }
+        let limit = ctx.cfg.max_body_bytes;
+        let reject = |status: u16, msg: String| {
+            ctx.stats.rejected.fetch_add(1, Ordering::SeqCst);
+            let _ = write_response(
+                &stream,
+                status,
+                &error_body("invalid_request_error", None, &msg),
+                true,
+            );
+        };
+        if chunked {
+            return reject(
+                411,
+                "chunked request bodies are not supported; send Content-Length".into(),
+            );
+        }
+        let n = length.unwrap_or(0);
+        if n > limit {
+            // Read the refused body away first (when the client is sending
+            // it and it is not huge), so that closing does not reset the
+            // connection before the client reads the answer.
+            if !expect && n <= 16 << 20 {
+                let _ = std::io::copy(&mut (&mut r).take(n as u64), &mut std::io::sink());
+            }
+            return reject(413, format!("request body larger than {limit} bytes"));
+        }
+        if expect && n > 0 {
+            let mut s = &stream;
+            if s.write_all(b"HTTP/1.1 100 Continue\r\n\r\n").is_err() {
+                return;
+            }
+        }
+        let mut body = vec![0u8; n];
+        if r.read_exact(&mut body).is_err() {
+            return;
+        }
+        let path = target.split('?').next().unwrap_or("").to_string();
+        let (status, v) = route(&method, &path, &body, ctx);
+        let close = close || ctx.stop.load(Ordering::SeqCst);
+        if write_response(&stream, status, &v, close).is_err() || close {
+            return;
+        }
+    }
 }
 
 fn batch_loop(
@@ -324,44 +508,31 @@ fn bad(param: Option<&'static str>, message: impl Into<String>) -> Reject {
     }
 }
 
-fn respond(req: tiny_http::Request, status: u16, body: &Value) {
-    let header = tiny_http::Header::from_bytes(&b"Content-Type"[..], &b"application/json"[..])
-        .expect("static header");
-    let resp = tiny_http::Response::from_string(body.to_string())
-        .with_status_code(status)
-        .with_header(header);
-    let _ = req.respond(resp);
-}
-
-fn handle(mut req: tiny_http::Request, ctx: &Ctx) {
-    let path = req.url().split('?').next().unwrap_or("").to_string();
-    let method = req.method().clone();
-    use tiny_http::Method;
-    let result: std::result::Result<Value, Reject> = match (&method, path.as_str()) {
-        (Method::Get, "/health") => Ok(json!({
-            "status": if ctx.shutting_down.load(Ordering::SeqCst) { "shutting_down" } else { "ok" },
+fn route(method: &str, path: &str, body: &[u8], ctx: &Ctx) -> (u16, Value) {
+    let result: std::result::Result<Value, Reject> = match (method, path) {
+        ("GET", "/health") => Ok(json!({
+            "status": if ctx.stop.load(Ordering::SeqCst) { "shutting_down" } else { "ok" },
             "model": ctx.cfg.model_name,
             "queued": ctx.stats.queued.load(Ordering::SeqCst),
             "in_flight": ctx.stats.in_flight.load(Ordering::SeqCst),
+            "connections": ctx.connections.load(Ordering::SeqCst),
             "batches": ctx.stats.batches.load(Ordering::SeqCst),
             "largest_batch": ctx.stats.largest_batch.load(Ordering::SeqCst),
             "completed": ctx.stats.completed.load(Ordering::SeqCst),
             "rejected": ctx.stats.rejected.load(Ordering::SeqCst),
         })),
-        (Method::Get, "/v1/models") => Ok(json!({
+        ("GET", "/v1/models") => Ok(json!({
             "object": "list",
             "data": [{"id": ctx.cfg.model_name, "object": "model", "owned_by": "corplex"}],
         })),
-        (Method::Post, "/v1/completions") => complete(&mut req, ctx, false),
-        (Method::Post, "/v1/chat/completions") => complete(&mut req, ctx, true),
-        (_, "/health" | "/v1/models" | "/v1/completions" | "/v1/chat/completions") => {
-            Err(Reject {
-                status: 405,
-                kind: "invalid_request_error",
-                param: None,
-                message: format!("{method} is not allowed on {path}"),
-            })
-        }
+        ("POST", "/v1/completions") => complete(body, ctx, false),
+        ("POST", "/v1/chat/completions") => complete(body, ctx, true),
+        (_, "/health" | "/v1/models" | "/v1/completions" | "/v1/chat/completions") => Err(Reject {
+            status: 405,
+            kind: "invalid_request_error",
+            param: None,
+            message: format!("{method} is not allowed on {path}"),
+        }),
         _ => Err(Reject {
             status: 404,
             kind: "invalid_request_error",
@@ -371,41 +542,16 @@ fn handle(mut req: tiny_http::Request, ctx: &Ctx) {
     };
     match result {
         Ok(v) => {
-            if path.starts_with("/v1/") && path.ends_with("completions") {
+            if path.ends_with("completions") {
                 ctx.stats.completed.fetch_add(1, Ordering::SeqCst);
             }
-            respond(req, 200, &v)
+            (200, v)
         }
         Err(r) => {
             ctx.stats.rejected.fetch_add(1, Ordering::SeqCst);
-            respond(
-                req,
-                r.status,
-                &json!({"error": {"message": r.message, "type": r.kind, "param": r.param, "code": null}}),
-            )
+            (r.status, error_body(r.kind, r.param, &r.message))
         }
     }
-}
-
-fn read_body(req: &mut tiny_http::Request, limit: usize) -> std::result::Result<Vec<u8>, Reject> {
-    let too_large = || Reject {
-        status: 413,
-        kind: "invalid_request_error",
-        param: None,
-        message: format!("request body larger than {limit} bytes"),
-    };
-    if req.body_length().is_some_and(|n| n > limit) {
-        return Err(too_large());
-    }
-    let mut body = Vec::new();
-    req.as_reader()
-        .take(limit as u64 + 1)
-        .read_to_end(&mut body)
-        .map_err(|e| bad(None, format!("cannot read the body: {e}")))?;
-    if body.len() > limit {
-        return Err(too_large());
-    }
-    Ok(body)
 }
 
 /// The planner prompt for a text: a prompt that starts with `<|sos|>` is
@@ -429,9 +575,8 @@ pub fn planner_prompt(text: &str, objects: Option<&[String]>, chat: bool) -> Str
     }
 }
 
-fn complete(req: &mut tiny_http::Request, ctx: &Ctx, chat: bool) -> std::result::Result<Value, Reject> {
-    let body = read_body(req, ctx.cfg.max_body_bytes)?;
-    let v: Value = serde_json::from_slice(&body)
+fn complete(body: &[u8], ctx: &Ctx, chat: bool) -> std::result::Result<Value, Reject> {
+    let v: Value = serde_json::from_slice(body)
         .map_err(|e| bad(None, format!("the body is not JSON: {e}")))?;
     let o = v
         .as_object()
@@ -462,10 +607,12 @@ fn complete(req: &mut tiny_http::Request, ctx: &Ctx, chat: bool) -> std::result:
             .rev()
             .find(|m| m.get("role").and_then(Value::as_str) == Some("user"))
             .ok_or_else(|| bad(Some("messages"), "no user message"))?;
-        let content = user
-            .get("content")
-            .and_then(Value::as_str)
-            .ok_or_else(|| bad(Some("messages"), "a user message's content must be a string"))?;
+        let content = user.get("content").and_then(Value::as_str).ok_or_else(|| {
+            bad(
+                Some("messages"),
+                "a user message's content must be a string",
+            )
+        })?;
         vec![planner_prompt(content, objects.as_deref(), true)]
     } else {
         let texts: Vec<String> = match o.get("prompt") {
@@ -474,8 +621,18 @@ fn complete(req: &mut tiny_http::Request, ctx: &Ctx, chat: bool) -> std::result:
                 .iter()
                 .map(|x| x.as_str().map(str::to_string))
                 .collect::<Option<Vec<_>>>()
-                .ok_or_else(|| bad(Some("prompt"), "prompt must be a string or a list of strings"))?,
-            _ => return Err(bad(Some("prompt"), "prompt must be a string or a list of strings")),
+                .ok_or_else(|| {
+                    bad(
+                        Some("prompt"),
+                        "prompt must be a string or a list of strings",
+                    )
+                })?,
+            _ => {
+                return Err(bad(
+                    Some("prompt"),
+                    "prompt must be a string or a list of strings",
+                ))
+            }
         };
         if texts.len() > ctx.cfg.max_batch.max(1) {
             return Err(bad(
@@ -488,7 +645,10 @@ fn complete(req: &mut tiny_http::Request, ctx: &Ctx, chat: bool) -> std::result:
             .map(|t| planner_prompt(t, objects.as_deref(), false))
             .collect()
     };
-    let max_tokens = match o.get("max_tokens").or_else(|| o.get("max_completion_tokens")) {
+    let max_tokens = match o
+        .get("max_tokens")
+        .or_else(|| o.get("max_completion_tokens"))
+    {
         None | Some(Value::Null) => ctx.cfg.default_max_tokens.min(ctx.cfg.max_tokens_limit),
         Some(x) => match x.as_u64() {
             Some(n) if n >= 1 && n as usize <= ctx.cfg.max_tokens_limit => n as usize,
@@ -501,7 +661,12 @@ fn complete(req: &mut tiny_http::Request, ctx: &Ctx, chat: bool) -> std::result:
                     ),
                 ))
             }
-            _ => return Err(bad(Some("max_tokens"), "max_tokens must be a positive integer")),
+            _ => {
+                return Err(bad(
+                    Some("max_tokens"),
+                    "max_tokens must be a positive integer",
+                ))
+            }
         },
     };
     let num = |k: &'static str| -> std::result::Result<Option<f64>, Reject> {
@@ -515,7 +680,10 @@ fn complete(req: &mut tiny_http::Request, ctx: &Ctx, chat: bool) -> std::result:
     };
     let temperature = num("temperature")?.unwrap_or(0.0);
     if !(0.0..=2.0).contains(&temperature) {
-        return Err(bad(Some("temperature"), "temperature must be between 0 and 2"));
+        return Err(bad(
+            Some("temperature"),
+            "temperature must be between 0 and 2",
+        ));
     }
     let top_p = num("top_p")?;
     if top_p.is_some_and(|p| !(p > 0.0 && p <= 1.0)) {
@@ -536,7 +704,12 @@ fn complete(req: &mut tiny_http::Request, ctx: &Ctx, chat: bool) -> std::result:
             .filter_map(Value::as_str)
             .map(str::to_string)
             .collect(),
-        Some(_) => return Err(bad(Some("stop"), "stop must be a string or a list of strings")),
+        Some(_) => {
+            return Err(bad(
+                Some("stop"),
+                "stop must be a string or a list of strings",
+            ))
+        }
     };
     let context = ctx.gen.context_len();
     let mut prompt_tokens = Vec::with_capacity(prompts.len());
@@ -655,7 +828,12 @@ impl Client {
 
     /// Send a request and read the answer: status and body. A failed
     /// exchange drops the connection (the next request reconnects).
-    pub fn request(&mut self, method: &str, path: &str, body: &[u8]) -> std::io::Result<(u16, Vec<u8>)> {
+    pub fn request(
+        &mut self,
+        method: &str,
+        path: &str,
+        body: &[u8],
+    ) -> std::io::Result<(u16, Vec<u8>)> {
         let r = self.exchange(method, path, body);
         if r.is_err() {
             self.conn = None;
@@ -663,7 +841,12 @@ impl Client {
         r
     }
 
-    fn exchange(&mut self, method: &str, path: &str, body: &[u8]) -> std::io::Result<(u16, Vec<u8>)> {
+    fn exchange(
+        &mut self,
+        method: &str,
+        path: &str,
+        body: &[u8],
+    ) -> std::io::Result<(u16, Vec<u8>)> {
         use std::io::{Error as IoError, ErrorKind};
         if self.conn.is_none() {
             let s = TcpStream::connect_timeout(&self.addr, self.timeout)?;
@@ -689,12 +872,17 @@ impl Client {
             .split_whitespace()
             .nth(1)
             .and_then(|s| s.parse().ok())
-            .ok_or_else(|| IoError::new(ErrorKind::InvalidData, format!("bad status line {line:?}")))?;
+            .ok_or_else(|| {
+                IoError::new(ErrorKind::InvalidData, format!("bad status line {line:?}"))
+            })?;
         let (mut len, mut chunked, mut close) = (None, false, false);
         loop {
             line.clear();
             if conn.read_line(&mut line)? == 0 {
-                return Err(IoError::new(ErrorKind::UnexpectedEof, "connection closed in headers"));
+                return Err(IoError::new(
+                    ErrorKind::UnexpectedEof,
+                    "connection closed in headers",
+                ));
             }
             let l = line.trim_end();
             if l.is_empty() {
@@ -848,7 +1036,12 @@ pub fn load(
 #[derive(Debug, Args)]
 pub struct ServeArgs {
     /// The trained planner's folder.
-    #[arg(long, value_name = "DIR", required_unless_present = "oracle", conflicts_with = "oracle")]
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present = "oracle",
+        conflicts_with = "oracle"
+    )]
     pub model: Option<PathBuf>,
     /// Serve the world's reference planner instead of a model (wiring and load tests).
     #[arg(long)]
@@ -859,9 +1052,9 @@ pub struct ServeArgs {
     /// Allow a non-loopback address.
     #[arg(long)]
     pub allow_remote: bool,
-    /// HTTP worker threads.
-    #[arg(long, default_value_t = 8)]
-    pub workers: usize,
+    /// Most open connections (one thread each; more get 503).
+    #[arg(long, default_value_t = 64)]
+    pub max_connections: usize,
     /// Most prompts per generator call.
     #[arg(long, default_value_t = 16)]
     pub max_batch: usize,
@@ -894,15 +1087,19 @@ pub fn run(a: &ServeArgs) -> Result<()> {
     let (gen, name): (Arc<dyn Generator>, String) = match &a.model {
         Some(dir) => (
             Arc::from(crate::lm::load_generator(dir)?),
-            dir.file_name()
-                .map_or("corplex-planner".into(), |n| n.to_string_lossy().into_owned()),
+            dir.file_name().map_or("corplex-planner".into(), |n| {
+                n.to_string_lossy().into_owned()
+            }),
         ),
-        None => (Arc::new(crate::world::OracleGenerator), "world-oracle".into()),
+        None => (
+            Arc::new(crate::world::OracleGenerator),
+            "world-oracle".into(),
+        ),
     };
     let cfg = ServeConfig {
         addr: addr.to_string(),
         model_name: name.clone(),
-        workers: a.workers,
+        max_connections: a.max_connections,
         max_batch: a.max_batch,
         batch_wait: Duration::from_millis(a.batch_wait_ms),
         max_queue: a.max_queue,
@@ -997,7 +1194,10 @@ pub fn run_bench(a: &ServeBenchArgs) -> Result<()> {
         );
     }
     if r.errors > 0 {
-        return Err(Error::Other(format!("{} of {} requests failed", r.errors, r.requests)));
+        return Err(Error::Other(format!(
+            "{} of {} requests failed",
+            r.errors, r.requests
+        )));
     }
     Ok(())
 }

@@ -78,7 +78,7 @@ fn config() -> ServeConfig {
     ServeConfig {
         addr: "127.0.0.1:0".into(),
         model_name: "scripted".into(),
-        workers: 8,
+        max_connections: 16,
         max_batch: 16,
         batch_wait: Duration::from_millis(20),
         max_queue: 64,
@@ -109,7 +109,10 @@ fn raw(server: &Server, method: &str, path: &str, body: &[u8]) -> (u16, Value) {
 fn wait_for(what: &str, mut f: impl FnMut() -> bool) {
     let t = Instant::now();
     while !f() {
-        assert!(t.elapsed() < Duration::from_secs(60), "timed out waiting for {what}");
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "timed out waiting for {what}"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -124,7 +127,11 @@ fn health(server: &Server) -> Value {
 fn completions_and_chat_follow_the_openai_schema() {
     let g = Scripted::new(true);
     let server = Server::start(g.clone(), config()).unwrap();
-    let (s, v) = post(&server, "/v1/completions", &json!({"prompt": "hello there", "max_tokens": 8}));
+    let (s, v) = post(
+        &server,
+        "/v1/completions",
+        &json!({"prompt": "hello there", "max_tokens": 8}),
+    );
     assert_eq!(s, 200, "{v}");
     assert_eq!(v["object"], "text_completion");
     assert_eq!(v["model"], "scripted");
@@ -145,10 +152,18 @@ fn completions_and_chat_follow_the_openai_schema() {
     assert_eq!(v["choices"][1]["index"], 1);
 
     // Stop strings cut the text.
-    let (_, v) = post(&server, "/v1/completions", &json!({"prompt": "x STOP y", "stop": ["STOP"]}));
+    let (_, v) = post(
+        &server,
+        "/v1/completions",
+        &json!({"prompt": "x STOP y", "stop": ["STOP"]}),
+    );
     assert_eq!(v["choices"][0]["text"], "gen:x ");
     // Length as the finish reason.
-    let (_, v) = post(&server, "/v1/completions", &json!({"prompt": "x", "max_tokens": 2}));
+    let (_, v) = post(
+        &server,
+        "/v1/completions",
+        &json!({"prompt": "x", "max_tokens": 2}),
+    );
     assert_eq!(v["choices"][0]["finish_reason"], "length");
 
     // Chat: the last user message with an objects list becomes the planner prompt.
@@ -176,7 +191,10 @@ fn completions_and_chat_follow_the_openai_schema() {
         &json!({"messages": [{"role": "user", "content":
             "Objects= ['Red cube', 'Blue bowl']\nCommand= Put the red cube in the blue bowl.\nAction Step= "}]}),
     );
-    assert_eq!(v2["choices"][0]["message"]["content"], format!("gen:{want}"));
+    assert_eq!(
+        v2["choices"][0]["message"]["content"],
+        format!("gen:{want}")
+    );
 
     let (s, v) = raw(&server, "GET", "/v1/models", b"");
     assert_eq!(s, 200);
@@ -193,7 +211,12 @@ fn limits_answer_openai_style_errors() {
     let server = Server::start(g.clone(), config()).unwrap();
     let err = |(s, v): (u16, Value), status: u16, param: Option<&str>| {
         assert_eq!(s, status, "{v}");
-        assert!(v["error"]["message"].as_str().is_some_and(|m| !m.is_empty()), "{v}");
+        assert!(
+            v["error"]["message"]
+                .as_str()
+                .is_some_and(|m| !m.is_empty()),
+            "{v}"
+        );
         assert!(v["error"]["type"].is_string());
         if let Some(p) = param {
             assert_eq!(v["error"]["param"], p, "{v}");
@@ -202,36 +225,68 @@ fn limits_answer_openai_style_errors() {
     let big = json!({"prompt": "x".repeat(4000)});
     err(post(&server, "/v1/completions", &big), 413, None);
     err(
-        post(&server, "/v1/completions", &json!({"prompt": "x", "max_tokens": 33})),
+        post(
+            &server,
+            "/v1/completions",
+            &json!({"prompt": "x", "max_tokens": 33}),
+        ),
         400,
         Some("max_tokens"),
     );
     err(
-        post(&server, "/v1/completions", &json!({"prompt": "x", "max_tokens": 0})),
+        post(
+            &server,
+            "/v1/completions",
+            &json!({"prompt": "x", "max_tokens": 0}),
+        ),
         400,
         Some("max_tokens"),
     );
     // 40 prompt tokens + 30 new tokens exceed the 64-token context.
     let long = vec!["w"; 40].join(" ");
     err(
-        post(&server, "/v1/completions", &json!({"prompt": long, "max_tokens": 30})),
+        post(
+            &server,
+            "/v1/completions",
+            &json!({"prompt": long, "max_tokens": 30}),
+        ),
         400,
         Some("max_tokens"),
     );
-    err(raw(&server, "POST", "/v1/completions", b"{not json"), 400, None);
-    err(post(&server, "/v1/completions", &json!({"max_tokens": 3})), 400, Some("prompt"));
     err(
-        post(&server, "/v1/completions", &json!({"prompt": "x", "stream": true})),
+        raw(&server, "POST", "/v1/completions", b"{not json"),
+        400,
+        None,
+    );
+    err(
+        post(&server, "/v1/completions", &json!({"max_tokens": 3})),
+        400,
+        Some("prompt"),
+    );
+    err(
+        post(
+            &server,
+            "/v1/completions",
+            &json!({"prompt": "x", "stream": true}),
+        ),
         400,
         Some("stream"),
     );
     err(
-        post(&server, "/v1/chat/completions", &json!({"messages": [{"role": "system", "content": "x"}]})),
+        post(
+            &server,
+            "/v1/chat/completions",
+            &json!({"messages": [{"role": "system", "content": "x"}]}),
+        ),
         400,
         Some("messages"),
     );
     err(
-        post(&server, "/v1/completions", &json!({"prompt": "x", "temperature": -1})),
+        post(
+            &server,
+            "/v1/completions",
+            &json!({"prompt": "x", "temperature": -1}),
+        ),
         400,
         Some("temperature"),
     );
@@ -305,7 +360,11 @@ fn shutdown_answers_accepted_requests_then_closes() {
     let server = Server::start(g.clone(), config()).unwrap();
     let addr = server.addr();
     let inflight = std::thread::spawn(move || {
-        Client::new(addr).request("POST", "/v1/completions", json!({"prompt": "last"}).to_string().as_bytes())
+        Client::new(addr).request(
+            "POST",
+            "/v1/completions",
+            json!({"prompt": "last"}).to_string().as_bytes(),
+        )
     });
     wait_for("the call", || g.entered.load(Ordering::SeqCst) == 1);
     let stopper = std::thread::spawn(move || server.shutdown());
@@ -338,7 +397,9 @@ fn load_generator_reports_every_request() {
     let total: usize = g.batches.lock().unwrap().iter().sum();
     assert_eq!(total, 60);
     // Errors are counted, not hidden.
-    let bad = vec![json!({"prompt": "x", "max_tokens": 999}).to_string().into_bytes()];
+    let bad = vec![json!({"prompt": "x", "max_tokens": 999})
+        .to_string()
+        .into_bytes()];
     let r = corplex::serve::load(server.addr(), "/v1/completions", &bad, 2, 10);
     assert_eq!(r.errors, 10);
     server.shutdown();
@@ -387,4 +448,36 @@ fn binary_serves_the_oracle_and_stops_on_sigterm() {
     let out = common::corplex(&["serve", "--oracle", "--addr", "0.0.0.0:0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--allow-remote"));
+}
+
+#[test]
+fn connections_past_the_limit_get_503() {
+    let g = Scripted::new(true);
+    let cfg = ServeConfig {
+        max_connections: 1,
+        ..config()
+    };
+    let server = Server::start(g, cfg).unwrap();
+    // A keep-alive connection holds the only slot...
+    let mut a = Client::new(server.addr());
+    let body = json!({"prompt": "a"}).to_string();
+    assert_eq!(
+        a.request("POST", "/v1/completions", body.as_bytes())
+            .unwrap()
+            .0,
+        200
+    );
+    // ...so a second connection is turned away, and the first still works.
+    let (s, b) = Client::new(server.addr())
+        .request("GET", "/health", b"")
+        .unwrap();
+    assert_eq!(s, 503, "{}", String::from_utf8_lossy(&b));
+    assert_eq!(
+        a.request("POST", "/v1/completions", body.as_bytes())
+            .unwrap()
+            .0,
+        200
+    );
+    drop(a);
+    server.shutdown();
 }

@@ -67,10 +67,16 @@ fn generate_is_seeded_and_the_test_split_is_unseen() {
     let train_comb: HashSet<&String> = tr.iter().map(|p| &p.1).collect();
     let (mut new_phrasing, mut new_combination) = (0, 0);
     for p in &te {
-        assert!(!train_pairs.contains(p), "test pair {p:?} occurs in training");
+        assert!(
+            !train_pairs.contains(p),
+            "test pair {p:?} occurs in training"
+        );
         let np = !train_phr.contains(&p.0);
         let nc = !train_comb.contains(&p.1);
-        assert!(np || nc, "test item {p:?} has a seen phrasing and a seen combination");
+        assert!(
+            np || nc,
+            "test item {p:?} has a seen phrasing and a seen combination"
+        );
         new_phrasing += np as usize;
         new_combination += (!np && nc) as usize;
     }
@@ -80,13 +86,23 @@ fn generate_is_seeded_and_the_test_split_is_unseen() {
     for r in train.records.iter().chain(&test.records) {
         assert!(prompts.insert(corplex::cost::prompt_text(&r.objects_on_table, &r.command)));
         // Required objects plus 1-3 distractors.
-        assert!(r.used_objects.iter().all(|u| r.objects_on_table.contains(u)));
+        assert!(r
+            .used_objects
+            .iter()
+            .all(|u| r.objects_on_table.contains(u)));
         let d = r.objects_on_table.len() - r.used_objects.len();
-        assert!((1..=3).contains(&d), "{d} distractors in {:?}", r.objects_on_table);
+        assert!(
+            (1..=3).contains(&d),
+            "{d} distractors in {:?}",
+            r.objects_on_table
+        );
     }
     let split: Value =
         serde_json::from_slice(&std::fs::read(a.join("split.json")).unwrap()).unwrap();
-    assert_eq!(split["families"].as_array().unwrap().len(), Family::ALL.len());
+    assert_eq!(
+        split["families"].as_array().unwrap().len(),
+        Family::ALL.len()
+    );
     assert_eq!(
         split["test_unseen_phrasing"].as_u64().unwrap() as usize
             + split["test_unseen_combination_only"].as_u64().unwrap() as usize,
@@ -140,9 +156,23 @@ fn evaluate_scores_success_executability_format_and_grounding() {
 
     // Every reference plan succeeds.
     let plans = t.path().join("ref.jsonl");
-    write_plans(&plans, &reference.iter().cloned().enumerate().collect::<Vec<_>>());
-    let v = eval_json(&["--dataset", test_path.to_str().unwrap(), "--plans", plans.to_str().unwrap()]);
-    for k in ["success_rate", "executable_rate", "format_valid_rate", "grounded_rate", "step_ratio"] {
+    write_plans(
+        &plans,
+        &reference.iter().cloned().enumerate().collect::<Vec<_>>(),
+    );
+    let v = eval_json(&[
+        "--dataset",
+        test_path.to_str().unwrap(),
+        "--plans",
+        plans.to_str().unwrap(),
+    ]);
+    for k in [
+        "success_rate",
+        "executable_rate",
+        "format_valid_rate",
+        "grounded_rate",
+        "step_ratio",
+    ] {
         assert_eq!(v[k], 1.0, "{k}: {v}");
     }
     assert_eq!(v["world_items"], n);
@@ -195,7 +225,11 @@ fn evaluate_scores_success_executability_format_and_grounding() {
     close(&v["grounded_rate"], (nf - 3.0) / nf);
     // The goal-missing plan is executable.
     close(&v["executable_rate"], (nf - 4.0) / nf);
-    let families: HashSet<String> = test.records.iter().filter_map(|r| r.family.clone()).collect();
+    let families: HashSet<String> = test
+        .records
+        .iter()
+        .filter_map(|r| r.family.clone())
+        .collect();
     assert_eq!(v["families"].as_array().unwrap().len(), families.len());
 
     let failures = std::fs::read_to_string(out_dir.join("failures.csv")).unwrap();
@@ -210,23 +244,40 @@ fn evaluate_scores_success_executability_format_and_grounding() {
     assert_eq!(reason(1), "step 1: placing while the gripper is empty");
     assert!(reason(2).starts_with("format: line 1"), "{}", reason(2));
     assert_eq!(reason(3), "no output");
-    assert!(reason(4).contains("unknown object \"PURPLE CUBE\""), "{}", reason(4));
+    assert!(
+        reason(4).contains("unknown object \"PURPLE CUBE\""),
+        "{}",
+        reason(4)
+    );
     assert!(reason(goal).starts_with("goal: "), "{}", reason(goal));
     assert_eq!(reason(pre), "");
     assert!(failures.contains("\nno output") || failures.contains(",no output,"));
     // One row per failure (outputs span lines inside quotes).
     let starts = rows
         .iter()
-        .filter(|l| l.split(',').next().is_some_and(|x| x.parse::<usize>().is_ok()))
+        .filter(|l| {
+            l.split(',')
+                .next()
+                .is_some_and(|x| x.parse::<usize>().is_ok())
+        })
         .count();
     assert_eq!(starts, 5, "{failures}");
     for f in ["summary.json", "results.jsonl", "families.csv"] {
         assert!(out_dir.join(f).is_file());
     }
     // The text table names every family and the total.
-    let out = corplex(&["evaluate", "--dataset", test_path.to_str().unwrap(), "--plans", plans.to_str().unwrap()]);
+    let out = corplex(&[
+        "evaluate",
+        "--dataset",
+        test_path.to_str().unwrap(),
+        "--plans",
+        plans.to_str().unwrap(),
+    ]);
     let table = String::from_utf8_lossy(&out.stdout);
-    assert!(table.contains("all") && table.contains("success"), "{table}");
+    assert!(
+        table.contains("all") && table.contains("success"),
+        "{table}"
+    );
 }
 
 #[test]
@@ -260,7 +311,12 @@ fn evaluate_kitchen_reports_format_and_grounding_only() {
             (1, "Step 1. TURN ON the faucet. (ACTION: Turn on | TARGET: Faucet)".into()),
         ],
     );
-    let v = eval_json(&["--dataset", ds.to_str().unwrap(), "--plans", plans.to_str().unwrap()]);
+    let v = eval_json(&[
+        "--dataset",
+        ds.to_str().unwrap(),
+        "--plans",
+        plans.to_str().unwrap(),
+    ]);
     assert_eq!(v["success_rate"], Value::Null);
     assert_eq!(v["executable_rate"], Value::Null);
     assert_eq!(v["world_items"], 0);
@@ -279,12 +335,21 @@ fn bad_plans_files_name_file_line_and_field() {
         ("{\"index\": 0, \"output\": \"x\"}\n{oops\n", ":2"),
         ("{\"index\": 0}\n", ":1: field `output`"),
         ("{\"index\": 99, \"output\": \"\"}\n", ":1: field `index`"),
-        ("{\"index\": 1, \"output\": \"\"}\n\n{\"index\": 1, \"output\": \"\"}\n", ":3: field `index`"),
+        (
+            "{\"index\": 1, \"output\": \"\"}\n\n{\"index\": 1, \"output\": \"\"}\n",
+            ":3: field `index`",
+        ),
     ];
     for (k, (text, want)) in cases.iter().enumerate() {
         let p = t.path().join(format!("bad{k}.jsonl"));
         std::fs::write(&p, text).unwrap();
-        let out = corplex(&["evaluate", "--dataset", ds.to_str().unwrap(), "--plans", p.to_str().unwrap()]);
+        let out = corplex(&[
+            "evaluate",
+            "--dataset",
+            ds.to_str().unwrap(),
+            "--plans",
+            p.to_str().unwrap(),
+        ]);
         assert_eq!(out.status.code(), Some(2));
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(

@@ -205,15 +205,17 @@ pub fn score(index: usize, rec: &Record, raw: &str, tabletop: bool) -> ItemResul
     };
     match &reading {
         Some(r) => {
-            let ungrounded = steps.iter().flat_map(|s| &s.targets).find(|t| {
-                match Target::parse(t) {
-                    Some(Target::In(o) | Target::On(o) | Target::NextTo(o)) => {
-                        !r.table.contains(&o)
-                    }
-                    Some(_) => false,
-                    None => true,
-                }
-            });
+            let ungrounded =
+                steps
+                    .iter()
+                    .flat_map(|s| &s.targets)
+                    .find(|t| match Target::parse(t) {
+                        Some(Target::In(o) | Target::On(o) | Target::NextTo(o)) => {
+                            !r.table.contains(&o)
+                        }
+                        Some(_) => false,
+                        None => true,
+                    });
             result.grounded = !steps.is_empty() && ungrounded.is_none();
             let mut w = World::new(&r.table);
             let run = w.run(&steps);
@@ -279,7 +281,13 @@ pub fn evaluate(ds: &Dataset, outputs: &[String]) -> Report {
     let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
     for it in items.iter().filter(|i| i.failed()) {
         let r = it.reason.as_deref().unwrap_or("");
-        let k = r.split(':').next().unwrap_or("").split(' ').next().unwrap_or("");
+        let k = r
+            .split(':')
+            .next()
+            .unwrap_or("")
+            .split(' ')
+            .next()
+            .unwrap_or("");
         let k = match k {
             "no" => "no output",
             "format" | "step" | "goal" | "grounding" => k,
@@ -504,7 +512,12 @@ pub struct EvaluateArgs {
     #[arg(long, value_name = "FILE")]
     pub dataset: PathBuf,
     /// A trained planner: its outputs on every record's prompt are scored.
-    #[arg(long, value_name = "DIR", conflicts_with = "plans", required_unless_present = "plans")]
+    #[arg(
+        long,
+        value_name = "DIR",
+        conflicts_with = "plans",
+        required_unless_present = "plans"
+    )]
     pub model: Option<PathBuf>,
     /// Plans from any source: one `{"index": i, "output": "<raw plan text>"}` line per record (0-based).
     #[arg(long, value_name = "PLANS.jsonl")]
@@ -550,7 +563,9 @@ pub fn run(a: &EvaluateArgs) -> Result<()> {
     } else {
         println!("{}", report.table());
         if report.overall.world_items == 0 {
-            println!("(no item is a tabletop command the world can read: format and grounding only)");
+            println!(
+                "(no item is a tabletop command the world can read: format and grounding only)"
+            );
         }
     }
     Ok(())

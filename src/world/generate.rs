@@ -85,7 +85,11 @@ fn selection(rng: &mut ChaCha8Rng, k: usize) -> (Selector, Vec<Obj>) {
             let c = *Colour::ALL.choose(rng).expect("colours");
             let mut shapes = Shape::ALL.to_vec();
             shapes.shuffle(rng);
-            let objs = shapes.into_iter().take(k).map(|s| Obj::block(c, s)).collect();
+            let objs = shapes
+                .into_iter()
+                .take(k)
+                .map(|s| Obj::block(c, s))
+                .collect();
             (Selector::Colour(c), objs)
         }
         _ => {
@@ -355,10 +359,7 @@ pub fn held_out_phrasings(seed: u64) -> BTreeMap<Family, Vec<&'static str>> {
 }
 
 /// One proven item.
-fn item(
-    f: Family,
-    rng: &mut ChaCha8Rng,
-) -> Result<Option<(Record, &'static Phrasing, String)>> {
+fn item(f: Family, rng: &mut ChaCha8Rng) -> Result<Option<(Record, &'static Phrasing, String)>> {
     let (task, required) = sample_task(f, rng);
     let Some(table) = table_for(&task, required, rng) else {
         return Ok(None);

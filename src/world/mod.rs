@@ -138,13 +138,7 @@ impl Generator for OracleGenerator {
             .map(|p| {
                 let text = parse_prompt(p)
                     .and_then(|(o, c)| read_command(&o, &c, None))
-                    .map(|r| {
-                        r.plan
-                            .iter()
-                            .map(Step::line)
-                            .collect::<Vec<_>>()
-                            .join("\n")
-                    })
+                    .map(|r| r.plan.iter().map(Step::line).collect::<Vec<_>>().join("\n"))
                     .unwrap_or_default();
                 let words: Vec<&str> = text.split_whitespace().collect();
                 let (text, finish) = if words.len() > sampling.max_new_tokens {

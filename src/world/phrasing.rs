@@ -34,9 +34,15 @@ const TEXTS: &[FamilyText] = &[
         verbs: PUT,
         frames: &[
             ("a", "{V} the {sel} in the bowls of the same colour."),
-            ("b", "{V} each of the {sel} into the bowl that matches its colour."),
+            (
+                "b",
+                "{V} each of the {sel} into the bowl that matches its colour.",
+            ),
             ("c", "{V} the {sel} into the matching coloured bowls."),
-            ("d", "{V} every one of the {sel} in the bowl of its own colour."),
+            (
+                "d",
+                "{V} every one of the {sel} in the bowl of its own colour.",
+            ),
         ],
     },
     FamilyText {
@@ -110,7 +116,10 @@ const TEXTS: &[FamilyText] = &[
         verbs: ARRANGE,
         frames: &[
             ("a", "{V} the {sel} in traffic light order."),
-            ("b", "{V} the {sel} like a traffic light, from top to bottom."),
+            (
+                "b",
+                "{V} the {sel} like a traffic light, from top to bottom.",
+            ),
             (
                 "c",
                 "{V} the red, yellow and green {sel} in the order of a traffic light.",
@@ -123,7 +132,10 @@ const TEXTS: &[FamilyText] = &[
         frames: &[
             ("a", "{V} the blocks by colour, one corner for each colour."),
             ("b", "{V} the blocks by colour into the corners."),
-            ("c", "{V} the blocks so that each colour has its own corner."),
+            (
+                "c",
+                "{V} the blocks so that each colour has its own corner.",
+            ),
         ],
     },
     FamilyText {

@@ -395,8 +395,8 @@ impl World {
     }
 
     fn resolve_target(&self, text: &str) -> Result<(Target, Option<usize>), Illegal> {
-        let t = Target::parse(text)
-            .ok_or_else(|| Illegal::UnknownLocation(text.trim().to_string()))?;
+        let t =
+            Target::parse(text).ok_or_else(|| Illegal::UnknownLocation(text.trim().to_string()))?;
         let obj = match t {
             Target::In(o) | Target::On(o) | Target::NextTo(o) => Some(o),
             _ => None,
@@ -525,7 +525,10 @@ pub fn place_step(index: usize, o: Obj, t: Target) -> Step {
         }
         Target::Region(Region::Middle) => format!("PLACE the {l} in the MIDDLE of the table."),
         Target::Region(r) => {
-            let (side, _) = r.phrase().split_once(" of the ").unwrap_or((r.phrase(), ""));
+            let (side, _) = r
+                .phrase()
+                .split_once(" of the ")
+                .unwrap_or((r.phrase(), ""));
             format!(
                 "PLACE the {l} {} the {} of the table.",
                 r.preposition(),

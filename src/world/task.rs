@@ -253,11 +253,7 @@ impl Task {
     /// table (a named object missing, nothing selected, a corner short).
     pub fn moves(&self, table: &[Obj]) -> Option<Vec<(Obj, Target)>> {
         let selected = |sel: &Selector| -> Vec<Obj> {
-            table
-                .iter()
-                .filter(|o| sel.matches(o))
-                .copied()
-                .collect()
+            table.iter().filter(|o| sel.matches(o)).copied().collect()
         };
         let has = |o: &Obj| table.contains(o);
         let distinct = |v: &[Obj]| {
@@ -532,11 +528,7 @@ impl Task {
             Task::Stack { order } => {
                 for p in order.windows(2) {
                     if w.pos[idx(&p[1])] != Pos::On(idx(&p[0])) {
-                        return Err(format!(
-                            "the {} is not on the {}",
-                            name(&p[1]),
-                            name(&p[0])
-                        ));
+                        return Err(format!("the {} is not on the {}", name(&p[1]), name(&p[0])));
                     }
                 }
                 Ok(())
@@ -627,7 +619,11 @@ fn row_check(w: &World, objs: &[Obj], ordered: bool) -> Result<(), String> {
         .copied()
         .filter(|&i| w.pos[i] == Pos::RowStart)
         .collect();
-    let first = if ordered { Some(ids[0]) } else { starts.first().copied() };
+    let first = if ordered {
+        Some(ids[0])
+    } else {
+        starts.first().copied()
+    };
     let Some(first) = first.filter(|&f| w.pos[f] == Pos::RowStart) else {
         return Err(match objs.first() {
             Some(o) if ordered => format!("the {} is not at the start of the row", o.lower()),
@@ -645,7 +641,11 @@ fn row_check(w: &World, objs: &[Obj], ordered: bool) -> Result<(), String> {
             .copied()
             .filter(|&i| w.pos[i] == Pos::NextTo(cur) && !chain.contains(&i))
             .collect();
-        let want = if ordered { Some(ids[chain.len()]) } else { None };
+        let want = if ordered {
+            Some(ids[chain.len()])
+        } else {
+            None
+        };
         match (next.as_slice(), want) {
             ([n], None) => chain.push(*n),
             ([n], Some(x)) if *n == x => chain.push(*n),

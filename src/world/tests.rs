@@ -114,12 +114,7 @@ fn same_colour_bowls() {
 
 #[test]
 fn all_into_bowl() {
-    let t = [
-        b(Red, Star),
-        b(Blue, Star),
-        b(Red, Moon),
-        Obj::bowl(Green),
-    ];
+    let t = [b(Red, Star), b(Blue, Star), b(Red, Moon), Obj::bowl(Green)];
     let task = Task::AllIntoBowl {
         sel: Selector::Colour(Red),
         bowl: Obj::bowl(Green),
@@ -206,12 +201,7 @@ fn stack_all() {
     };
     reference_ok(&task, &t);
     passes(&task, &t, &[(r, On(g)), (y, On(r))]);
-    fails_with(
-        &task,
-        &t,
-        &[(y, On(r))],
-        "the cubes form 2 towers, not one",
-    );
+    fails_with(&task, &t, &[(y, On(r))], "the cubes form 2 towers, not one");
     fails_with(
         &task,
         &t,
@@ -277,7 +267,12 @@ fn row() {
     fails_with(
         &task,
         &t,
-        &[(c, RowStart), (s, NextTo(c)), (m, NextTo(s)), (c, NextTo(m))],
+        &[
+            (c, RowStart),
+            (s, NextTo(c)),
+            (m, NextTo(s)),
+            (c, NextTo(m)),
+        ],
         "no object is at the start of the row",
     );
     fails_with(

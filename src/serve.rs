@@ -228,7 +228,14 @@ fn accept_loop(
             drop(list);
             ctx.stats.rejected.fetch_add(1, Ordering::SeqCst);
             let body = error_body("overloaded", None, "too many open connections; retry later");
+            // Take the request off the socket (briefly) so that the close
+            // after the answer is a clean one, not a reset.
+            let _ = stream.set_read_timeout(Some(Duration::from_millis(50)));
+            let mut buf = [0u8; 16 * 1024];
+            let _ = (&stream).read(&mut buf);
             let _ = write_response(&stream, 503, &body, true);
+            let _ = stream.shutdown(std::net::Shutdown::Write);
+            let _ = (&stream).read(&mut buf);
             continue;
         }
         ctx.connections.fetch_add(1, Ordering::SeqCst);

@@ -140,14 +140,14 @@ impl Generator for OracleGenerator {
                     .and_then(|(o, c)| read_command(&o, &c, None))
                     .map(|r| r.plan.iter().map(Step::line).collect::<Vec<_>>().join("\n"))
                     .unwrap_or_default();
-                let words: Vec<&str> = text.split_whitespace().collect();
-                let (text, finish) = if words.len() > sampling.max_new_tokens {
-                    (
-                        words[..sampling.max_new_tokens].join(" "),
-                        FinishReason::Length,
-                    )
-                } else {
-                    (text.clone(), FinishReason::Stop)
+                // Keep the first max_new_tokens words, layout intact.
+                let cut = text
+                    .split_whitespace()
+                    .nth(sampling.max_new_tokens)
+                    .map(|w| w.as_ptr() as usize - text.as_ptr() as usize);
+                let (text, finish) = match cut {
+                    Some(at) => (text[..at].trim_end().to_string(), FinishReason::Length),
+                    None => (text, FinishReason::Stop),
                 };
                 Generation {
                     completion_tokens: text.split_whitespace().count(),

@@ -491,9 +491,17 @@ fn prompts_parse() {
         "Put the red cube in the blue bowl.",
     );
     let g = oracle
-        .generate(&[prompt], &Sampling::default())
+        .generate(std::slice::from_ref(&prompt), &Sampling::default())
         .unwrap()
         .remove(0);
     assert_eq!(g.text.lines().count(), 2);
     assert!(g.text.ends_with("(ACTION: PLACE | TARGET: BLUE BOWL)"));
+    let short = Sampling {
+        max_new_tokens: 14,
+        ..Sampling::default()
+    };
+    let g = oracle.generate(&[prompt], &short).unwrap().remove(0);
+    assert_eq!(g.finish_reason, crate::lm::FinishReason::Length);
+    assert_eq!(g.completion_tokens, 14);
+    assert_eq!(g.text.lines().count(), 2, "{}", g.text);
 }

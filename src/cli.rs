@@ -54,6 +54,18 @@ pub enum Command {
         #[command(subcommand)]
         action: crate::generate::GenerateCmd,
     },
+    /// The symbolic tabletop world: generate a dataset with plans proven by execution.
+    World {
+        /// What to do.
+        #[command(subcommand)]
+        action: crate::world::WorldCmd,
+    },
+    /// Score plans (from a model or a JSONL file) against a COST dataset: success, executability, format, grounding.
+    Evaluate(crate::world::evaluate::EvaluateArgs),
+    /// Serve a planner over an OpenAI-compatible HTTP API (/v1/completions, /v1/chat/completions, /health).
+    Serve(crate::serve::ServeArgs),
+    /// Load-test a running `serve`: requests/s and p50/p90/p99 latency from concurrent keep-alive clients.
+    ServeBench(crate::serve::ServeBenchArgs),
 }
 
 /// `corplex syllables ...`
@@ -213,5 +225,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Train(args) => crate::lm::commands::run_train(&args),
         Command::Plan(args) => crate::lm::commands::run_plan(&args),
         Command::Generate { action } => crate::generate::run(&action),
+        Command::World { action } => crate::world::run(&action),
+        Command::Evaluate(args) => crate::world::evaluate::run(&args),
+        Command::Serve(args) => crate::serve::run(&args),
+        Command::ServeBench(args) => crate::serve::run_bench(&args),
     }
 }

@@ -21,8 +21,10 @@ pub mod lm;
 pub mod metrics;
 pub mod output;
 pub mod report;
+pub mod serve;
 pub mod syntax;
 pub mod text;
+pub mod world;
 
 pub use doc::Doc;
 pub use error::{Error, Result};

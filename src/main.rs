@@ -16,6 +16,9 @@ fn main() {
 /// glibc's defaults each one is a new `mmap` whose pages fault in again
 /// (a third of training time went to page faults before this).
 fn tune_allocator() {
+    if std::env::var_os("CORPLEX_MALLOC_DEFAULTS").is_some() {
+        return;
+    }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only changes allocator thresholds; called once, first
     // thing in main, before any other thread exists.

@@ -79,7 +79,7 @@ pub fn time_train(cfg: &Config, batch: usize, seq: usize, steps: usize) -> Resul
         let g = loss.backward().map_err(cerr)?;
         let mut grads: HashMap<String, Tensor> = params
             .iter()
-            .filter_map(|(n, p)| g.get(p.as_tensor()).map(|t| (n.clone(), t.clone())))
+            .filter_map(|(n, p)| g.get(p.as_tensor()).map(|t| (n.clone(), t.detach())))
             .collect();
         // Clip as the trainer does.
         let mut sq = 0f64;

@@ -89,6 +89,30 @@ pub fn epoch_order(train: &[usize], seed: u64, epoch: usize) -> Vec<usize> {
     order
 }
 
+/// The micro-batches of an epoch: the seeded epoch order, cut into pools of
+/// 64 batches, each pool sorted by length (so a batch pads little), cut into
+/// batches, and the batches shuffled (seeded).
+pub fn epoch_batches(
+    train: &[usize],
+    lens: &[usize],
+    batch: usize,
+    seed: u64,
+    epoch: usize,
+) -> Vec<Vec<usize>> {
+    let order = epoch_order(train, seed, epoch);
+    let batch = batch.max(1);
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    for pool in order.chunks(batch * 64) {
+        let mut p = pool.to_vec();
+        p.sort_by_key(|&i| std::cmp::Reverse(lens[i]));
+        out.extend(p.chunks(batch).map(<[usize]>::to_vec));
+    }
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(seed.wrapping_add(0x5851_F42D_4C95_7F2D ^ epoch as u64));
+    out.shuffle(&mut rng);
+    out
+}
+
 /// A padded batch: inputs `[B, T]`, targets `[B, T]` and a 0/1 loss mask.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Batch {

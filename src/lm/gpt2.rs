@@ -333,7 +333,9 @@ impl Gpt2 {
             let a = self.attention(blk, &h, causal.as_ref(), attn_bias, slot)?;
             x = (x + a)?;
             let h = blk.ln_2.forward(&x)?;
-            let m = blk.mlp_proj.forward(&blk.c_fc.forward(&h)?.gelu()?)?;
+            let m = blk
+                .mlp_proj
+                .forward(&crate::lm::ops::gelu_tanh(&blk.c_fc.forward(&h)?)?)?;
             x = (x + m)?;
         }
         let x = self.ln_f.forward(&x)?;
@@ -380,7 +382,7 @@ impl Gpt2 {
         // The fused softmax has no backward pass: use it only when no
         // gradient is needed (planning), the composed one when training.
         let att = if att.track_op() {
-            candle_nn::ops::softmax(&att, D::Minus1)?
+            crate::lm::ops::softmax_last_dim(&att)?
         } else {
             candle_nn::ops::softmax_last_dim(&att)?
         };

@@ -16,6 +16,7 @@ pub mod commands;
 pub mod data;
 pub mod gpt2;
 pub mod model_dir;
+pub mod ops;
 pub mod sample;
 pub mod tokenizer;
 pub mod train;

@@ -164,6 +164,8 @@ impl AdamW {
         let bc2 = 1.0 - self.beta2.powi(self.t as i32);
         for (n, p) in params {
             let Some(g) = grads.get(n) else { continue };
+            let g = g.detach();
+            let g = &g;
             let m = ((&self.m[n] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
             let v = ((&self.v[n] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
             let decay = if p.rank() >= 2 {
@@ -175,8 +177,8 @@ impl AdamW {
             let denom = ((v.sqrt()? / bc2.sqrt())? + self.eps)?;
             let theta = (theta - ((m.clone() / denom)? * (lr / bc1))?)?;
             p.set(&theta)?;
-            self.m.insert(n.clone(), m);
-            self.v.insert(n.clone(), v);
+            self.m.insert(n.clone(), m.detach());
+            self.v.insert(n.clone(), v.detach());
         }
         Ok(())
     }
@@ -291,6 +293,7 @@ pub fn train(
     let max_len = cfg.max_len.min(config.n_positions);
     let examples = data::examples(ds, &tok, max_len, cfg.loss)?;
     let (train_idx, val_idx) = data::split(examples.len(), cfg.val_frac, cfg.seed);
+    let lens: Vec<usize> = examples.iter().map(|e| e.ids.len()).collect();
     let micro_per_epoch = train_idx.len().div_ceil(cfg.batch_size);
     let steps_per_epoch = micro_per_epoch.div_ceil(cfg.grad_accum.max(1));
     let mut total = steps_per_epoch * cfg.epochs;
@@ -360,11 +363,7 @@ pub fn train(
     let mut last_val = f64::NAN;
     let mut epoch = state.epoch;
     while state.step < total && epoch < cfg.epochs {
-        let order = data::epoch_order(&train_idx, cfg.seed, epoch);
-        let batches: Vec<Vec<usize>> = order
-            .chunks(cfg.batch_size)
-            .map(<[usize]>::to_vec)
-            .collect();
+        let batches = data::epoch_batches(&train_idx, &lens, cfg.batch_size, cfg.seed, epoch);
         let mut bi = if epoch == state.epoch {
             state.batch_in_epoch
         } else {
@@ -394,9 +393,13 @@ pub fn train(
                 let g = loss.backward().map_err(cerr)?;
                 for (n, p) in &params {
                     if let Some(gt) = g.get(p.as_tensor()) {
+                        // A variable's gradient can still carry the forward
+                        // graph (candle detaches only inner nodes): detach,
+                        // or each step would keep the last one alive.
+                        let gt = gt.detach();
                         let acc = match grads.remove(n) {
                             Some(a) => (a + gt).map_err(cerr)?,
-                            None => gt.clone(),
+                            None => gt,
                         };
                         grads.insert(n.clone(), acc);
                     }

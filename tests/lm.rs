@@ -16,16 +16,7 @@ fn fixtures() -> PathBuf {
 }
 
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    corplex::lm::ops::max_abs_diff(a, b).unwrap()
 }
 
 fn load_fixture() -> (Config, HashMap<String, Tensor>, HashMap<String, Tensor>) {
@@ -371,7 +362,7 @@ fn trains_plans_and_resumes_after_sigkill() {
     let batch = tmp.path().join("in.jsonl");
     std::fs::write(
         &batch,
-        "{\"objects\": [\"Red star block\", \"Blue bowl\"], \"command\": \"Put the red star block in the blue bowl.\"}\n{\"objects\": \"Green moon block, Red bowl\", \"command\": \"Put the green moon block in the red bowl.\"}\n",
+        "{\"objects\": [\"Red star block\", \"Blue bowl\"], \"command\": \"Put the red star block in the blue bowl.\"}\n{\"objects\": \"Green moon block, Red bowl, Yellow cube, Blue cube\", \"command\": \"Put the green moon block in the red bowl and leave the cubes where they are.\"}\n",
     )
     .unwrap();
     let sampled = [
@@ -391,6 +382,22 @@ fn trains_plans_and_resumes_after_sigkill() {
     let out1 = plan(&args_b);
     assert_eq!(out1.lines().count(), 2);
     assert_eq!(out1, plan(&args_b), "seeded sampling is not deterministic");
+    // Greedy: a left-padded batch gives each prompt the output it gets alone.
+    let batched = plan(&["--batch", batch.to_str().unwrap(), "--max-new-tokens", "40"]);
+    let alone = plan(&[
+        "--objects",
+        "Red star block, Blue bowl",
+        "--command",
+        "Put the red star block in the blue bowl.",
+        "--max-new-tokens",
+        "40",
+    ]);
+    let first: serde_json::Value = serde_json::from_str(batched.lines().next().unwrap()).unwrap();
+    let alone: serde_json::Value = serde_json::from_str(alone.trim()).unwrap();
+    assert_eq!(
+        first["output"], alone["output"],
+        "padding changed the output"
+    );
 }
 
 #[test]

@@ -44,12 +44,13 @@ fn default_eps() -> f64 {
 }
 
 impl Config {
-    /// A named size: `tiny` (≈ 10M parameters with the GPT-2 vocabulary;
-    /// for tests and CPU demos), `small` (124M, `gpt2`), `medium` (355M,
+    /// A named size: `tiny` (192 wide, 4 blocks, 6 heads, 384 positions:
+    /// 1.8M parameters with a 640-token BPE, 11.4M with GPT-2's vocabulary;
+    /// CPU training and tests), `small` (124M, `gpt2`), `medium` (355M,
     /// `gpt2-medium`).
     pub fn named(name: &str, vocab_size: usize) -> Option<Config> {
         let (n_embd, n_layer, n_head, n_positions) = match name {
-            "tiny" => (128, 4, 4, 512),
+            "tiny" => (192, 4, 6, 384),
             "small" => (768, 12, 12, 1024),
             "medium" => (1024, 24, 16, 1024),
             _ => return None,
@@ -418,16 +419,7 @@ mod tests {
             .forward(&ids.narrow(1, 3, 2).unwrap(), None, None, Some(&mut cache))
             .unwrap();
         let inc = Tensor::cat(&[a, b], 1).unwrap();
-        let diff = (full - inc)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = crate::lm::ops::max_abs_diff(&full, &inc).unwrap();
         assert!(diff < 1e-5, "{diff}");
         assert_eq!(
             cfg.n_params(),

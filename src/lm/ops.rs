@@ -19,13 +19,7 @@ impl CustomOp1 for Softmax {
         storage: &CpuStorage,
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let CpuStorage::F32(src) = storage else {
-            candle_core::bail!("corplex softmax: f32 only")
-        };
-        let Some((a, b)) = layout.contiguous_offsets() else {
-            candle_core::bail!("corplex softmax: input must be contiguous")
-        };
-        let src = &src[a..b];
+        let src = f32_slice(storage, layout, "softmax")?;
         let dims = layout.shape().dims();
         let n = dims[dims.len() - 1];
         let mut dst = vec![0f32; src.len()];
@@ -59,6 +53,11 @@ impl CustomOp1 for Softmax {
     }
 }
 
+/// Largest absolute difference between two tensors of one shape.
+pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
+    (a - b)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()
+}
+
 /// Softmax over the last dimension, differentiable (f32 on CPU; other
 /// devices and dtypes use candle's composed softmax).
 pub fn softmax_last_dim(x: &Tensor) -> candle_core::Result<Tensor> {
@@ -90,18 +89,7 @@ mod tests {
         let b = candle_nn::ops::softmax(x.as_tensor(), D::Minus1).unwrap();
         let ga = (&a * &w).unwrap().sum_all().unwrap().backward().unwrap();
         let gb = (&b * &w).unwrap().sum_all().unwrap().backward().unwrap();
-        let d = |p: &Tensor, q: &Tensor| {
-            (p - q)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        };
+        let d = |p: &Tensor, q: &Tensor| max_abs_diff(p, q).unwrap();
         assert!(d(&a, &b) < 1e-6);
         assert!(
             d(
@@ -217,16 +205,7 @@ mod gelu_tests {
         let b = x.as_tensor().gelu().unwrap();
         let ga = a.sum_all().unwrap().backward().unwrap();
         let gb = b.sum_all().unwrap().backward().unwrap();
-        let d = |p: &Tensor, q: &Tensor| {
-            (p - q)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        };
+        let d = |p: &Tensor, q: &Tensor| max_abs_diff(p, q).unwrap();
         assert!(d(&a, &b) < 1e-6);
         assert!(
             d(
@@ -234,5 +213,152 @@ mod gelu_tests {
                 gb.get(x.as_tensor()).unwrap()
             ) < 1e-5
         );
+    }
+}
+
+fn u32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [u32]> {
+    let CpuStorage::U32(v) = s else {
+        candle_core::bail!("corplex {what}: targets must be u32")
+    };
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("corplex {what}: targets must be contiguous")
+    };
+    Ok(&v[a..b])
+}
+
+struct CrossEntropy;
+
+impl candle_core::CustomOp2 for CrossEntropy {
+    fn name(&self) -> &'static str {
+        "corplex-cross-entropy"
+    }
+
+    /// Per row: logsumexp(logits) − logits[target].
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1, "cross entropy")?;
+        let t = u32_slice(s2, l2, "cross entropy")?;
+        let (n, v) = l1.shape().dims2()?;
+        if t.len() != n {
+            candle_core::bail!("corplex cross entropy: {n} rows but {} targets", t.len())
+        }
+        let mut out = vec![0f32; n];
+        out.par_iter_mut()
+            .zip(x.par_chunks(v).zip(t.par_iter()))
+            .for_each(|(o, (row, &tg))| {
+                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let sum: f32 = row.iter().map(|&z| (z - max).exp()).sum();
+                *o = max + sum.ln() - row[tg as usize];
+            });
+        Ok((CpuStorage::F32(out), Shape::from(n)))
+    }
+
+    fn bwd(
+        &self,
+        logits: &Tensor,
+        targets: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let g = logits.apply_op3_no_bwd(targets, &grad.contiguous()?, &CrossEntropyGrad)?;
+        Ok((Some(g), None))
+    }
+}
+
+struct CrossEntropyGrad;
+
+impl candle_core::CustomOp3 for CrossEntropyGrad {
+    fn name(&self) -> &'static str {
+        "corplex-cross-entropy-grad"
+    }
+
+    /// (softmax(row) − onehot(target)) · grad[row].
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1, "cross entropy grad")?;
+        let t = u32_slice(s2, l2, "cross entropy grad")?;
+        let g = f32_slice(s3, l3, "cross entropy grad")?;
+        let (_, v) = l1.shape().dims2()?;
+        let mut d = vec![0f32; x.len()];
+        d.par_chunks_mut(v)
+            .zip(x.par_chunks(v))
+            .zip(t.par_iter().zip(g.par_iter()))
+            .for_each(|((d, row), (&tg, &gr))| {
+                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0f32;
+                for (d, &z) in d.iter_mut().zip(row) {
+                    let e = (z - max).exp();
+                    *d = e;
+                    sum += e;
+                }
+                let k = gr / sum;
+                d.iter_mut().for_each(|e| *e *= k);
+                d[tg as usize] -= gr;
+            });
+        Ok((CpuStorage::F32(d), l1.shape().clone()))
+    }
+}
+
+/// Cross-entropy of each row of `logits` `[N, V]` against `targets` `[N]`
+/// (u32), differentiable in the logits; fused on CPU f32.
+pub fn cross_entropy_rows(logits: &Tensor, targets: &Tensor) -> candle_core::Result<Tensor> {
+    if logits.device().is_cpu() && logits.dtype() == candle_core::DType::F32 {
+        logits
+            .contiguous()?
+            .apply_op2(&targets.contiguous()?, CrossEntropy)
+    } else {
+        let lsm = candle_nn::ops::log_softmax(logits, D::Minus1)?;
+        lsm.gather(&targets.unsqueeze(1)?, 1)?.squeeze(1)?.neg()
+    }
+}
+
+#[cfg(test)]
+mod ce_tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    #[test]
+    fn cross_entropy_matches_log_softmax_and_its_gradient() {
+        let dev = Device::Cpu;
+        let x = Var::from_tensor(
+            &Tensor::new(
+                &[[1f32, -2.0, 0.5], [3.0, 3.0, -1.0], [0.0, 0.1, 0.2]],
+                &dev,
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let t = Tensor::new(&[2u32, 0, 1], &dev).unwrap();
+        let w = Tensor::new(&[1f32, 0.0, 2.0], &dev).unwrap();
+        let a = cross_entropy_rows(x.as_tensor(), &t).unwrap();
+        let lsm = candle_nn::ops::log_softmax(x.as_tensor(), D::Minus1).unwrap();
+        let b = lsm
+            .gather(&t.unsqueeze(1).unwrap(), 1)
+            .unwrap()
+            .squeeze(1)
+            .unwrap()
+            .neg()
+            .unwrap();
+        assert!(max_abs_diff(&a, &b).unwrap() < 1e-6);
+        let ga = (&a * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let gb = (&b * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let d = max_abs_diff(
+            ga.get(x.as_tensor()).unwrap(),
+            gb.get(x.as_tensor()).unwrap(),
+        )
+        .unwrap();
+        assert!(d < 1e-6, "{d}");
     }
 }

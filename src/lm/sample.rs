@@ -66,6 +66,11 @@ pub fn pick(logits: &mut [f32], s: &Sampling, rng: &mut ChaCha8Rng) -> u32 {
     idx[probs.len() - 1] as u32
 }
 
+/// Attention bias of a padding key. Finite on purpose: a padding query sees
+/// only padding keys, and an all −∞ row would give NaN values that leak into
+/// real rows through zero attention weights (0 · NaN = NaN).
+const PAD_BIAS: f32 = -1e9;
+
 /// Complete tokenized prompts together (left-padded, one KV cache).
 /// Returns per prompt the new ids (without the end token) and the reason.
 pub fn generate_ids(
@@ -100,7 +105,7 @@ pub fn generate_ids(
             pos[r * l + off + i] = i as u32;
         }
         keymask[r] = (0..l)
-            .map(|i| if i < off { f32::NEG_INFINITY } else { 0.0 })
+            .map(|i| if i < off { PAD_BIAS } else { 0.0 })
             .collect();
     }
     let padded = prompts.iter().any(|p| p.len() != l);
@@ -161,7 +166,7 @@ pub fn generate_ids(
         }
         for r in 0..b {
             keymask[r].push(if done[r].is_some() && next[r] == pad {
-                f32::NEG_INFINITY
+                PAD_BIAS
             } else {
                 0.0
             });

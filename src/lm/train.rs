@@ -14,7 +14,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use candle_core::{DType, Device, Tensor, Var, D};
+use candle_core::{DType, Device, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
 use crate::cost::Dataset;
@@ -237,10 +237,9 @@ pub fn batch_loss(model: &Gpt2, b: &Batch, dev: &Device) -> candle_core::Result<
     let mask = Tensor::from_vec(b.mask.clone(), b.b * b.t, dev)?;
     let logits = model.forward(&inputs, None, None, None)?;
     let logits = logits.reshape((b.b * b.t, ()))?;
-    let lsm = candle_nn::ops::log_softmax(&logits, D::Minus1)?;
-    let picked = lsm.gather(&targets.unsqueeze(1)?, 1)?.squeeze(1)?;
+    let per_token = crate::lm::ops::cross_entropy_rows(&logits, &targets)?;
     let n = b.n_targets().max(1) as f64;
-    (picked * mask)?.sum_all()?.neg()? / n
+    (per_token * mask)?.sum_all()? / n
 }
 
 fn cerr(e: candle_core::Error) -> Error {
@@ -447,7 +446,7 @@ pub fn train(
             } else {
                 (epoch, bi)
             };
-            if (cfg.checkpoint_every > 0 && state.step % cfg.checkpoint_every == 0)
+            if (cfg.checkpoint_every > 0 && state.step.is_multiple_of(cfg.checkpoint_every))
                 || end
                 || epoch_done
             {

@@ -45,7 +45,7 @@ fn default_eps() -> f64 {
 
 impl Config {
     /// A named size: `tiny` (192 wide, 4 blocks, 6 heads, 384 positions:
-    /// 1.8M parameters with a 640-token BPE, 11.4M with GPT-2's vocabulary;
+    /// 1.8M parameters with a 640-token BPE, 11.5M with GPT-2's vocabulary;
     /// CPU training and tests), `small` (124M, `gpt2`), `medium` (355M,
     /// `gpt2-medium`).
     pub fn named(name: &str, vocab_size: usize) -> Option<Config> {

@@ -373,7 +373,7 @@ impl Gpt2 {
             *slot = Some((k.clone(), v.clone()));
         }
         let scale = 1.0 / (hd as f64).sqrt();
-        let mut att = (q.matmul(&k.t()?.contiguous()?)? * scale)?;
+        let mut att = (q.matmul(&k.t()?)? * scale)?;
         if let Some(c) = causal {
             att = att.broadcast_add(c)?;
         }

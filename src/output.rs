@@ -118,3 +118,21 @@ pub fn write_all(dir: &Path, results: &[CorpusResult]) -> Result<()> {
     write_atomic(&dir.join("metrics.md"), markdown(results).as_bytes())?;
     Ok(())
 }
+
+/// Read and parse a JSON file; a parse error names the file and line.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| crate::error::Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| {
+        crate::error::Error::input(
+            crate::error::Location::file(path).at_line(e.line() as u64),
+            format!("malformed: {e}"),
+        )
+    })
+}
+
+/// Write a value as pretty JSON (with a final newline), atomically.
+pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
+    let mut s = serde_json::to_string_pretty(v).expect("serializable values");
+    s.push('\n');
+    write_atomic(path, s.as_bytes())
+}

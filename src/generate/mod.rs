@@ -261,22 +261,6 @@ fn answer_of(body: &Value) -> Answer {
     }
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| {
-        Error::input(
-            crate::error::Location::file(path).at_line(e.line() as u64),
-            format!("malformed: {e}"),
-        )
-    })
-}
-
-fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
-    let mut s = serde_json::to_string_pretty(v).expect("serializes");
-    s.push('\n');
-    crate::output::write_atomic(path, s.as_bytes())
-}
-
 impl Pipeline {
     /// A pipeline writing into `out`; `client` None only for dry runs.
     pub fn new(
@@ -524,12 +508,12 @@ impl Pipeline {
         }
         let path = self.out.join("drops.json");
         let mut drops: Drops = if path.exists() {
-            read_json(&path).unwrap_or_default()
+            crate::output::read_json(&path).unwrap_or_default()
         } else {
             Drops::new()
         };
         drops.insert(stage.to_string(), rep.clone());
-        write_json(&path, &drops)
+        crate::output::write_json(&path, &drops)
     }
 
     /// Stage 1: the object list (`DIR/objects.json`).
@@ -581,7 +565,7 @@ impl Pipeline {
             );
         }
         rep.kept = list.len();
-        write_json(
+        crate::output::write_json(
             &self.out.join("objects.json"),
             &ObjectsFile {
                 place: self.domain.place.clone(),
@@ -657,7 +641,7 @@ impl Pipeline {
             objects: st.objects.entries,
             commands: st.commands,
         };
-        write_json(&self.out.join("commands.json"), &file)?;
+        crate::output::write_json(&self.out.join("commands.json"), &file)?;
         self.save_report("commands", &rep)?;
         Ok(file)
     }
@@ -760,7 +744,7 @@ impl Pipeline {
             Stage::Commands => {
                 let p = self.out.join("objects.json");
                 let list = if p.exists() {
-                    ObjectList::from_entries(read_json::<ObjectsFile>(&p)?.objects)
+                    ObjectList::from_entries(crate::output::read_json::<ObjectsFile>(&p)?.objects)
                 } else {
                     self.domain_objects()
                 };
@@ -813,7 +797,7 @@ impl Pipeline {
     fn commands_input(&self) -> Result<CommandsFile> {
         let p = self.out.join("commands.json");
         if p.exists() {
-            return read_json(&p);
+            return crate::output::read_json(&p);
         }
         if self.settings.dry_run {
             let f = CommandsFile {

@@ -13,10 +13,11 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::lm::cerr;
 use crate::lm::data::{Batch, Example};
 use crate::lm::gpt2::{Config, Gpt2};
 use crate::lm::sample::generate_ids;
-use crate::lm::train::{batch_loss, AdamW, TrainConfig};
+use crate::lm::train::{batch_loss, clip_grads, AdamW, TrainConfig};
 use crate::lm::Sampling;
 
 /// One measured shape.
@@ -40,10 +41,6 @@ pub struct LmBenchRow {
     pub corplex_ttft_ms: Option<f64>,
     /// PyTorch time to first token (generate).
     pub torch_ttft_ms: Option<f64>,
-}
-
-fn cerr(e: candle_core::Error) -> Error {
-    Error::Other(format!("model: {e}"))
 }
 
 fn random_ids(n: usize, vocab: usize, seed: u64) -> Vec<u32> {
@@ -81,21 +78,7 @@ pub fn time_train(cfg: &Config, batch: usize, seq: usize, steps: usize) -> Resul
             .iter()
             .filter_map(|(n, p)| g.get(p.as_tensor()).map(|t| (n.clone(), t.detach())))
             .collect();
-        // Clip as the trainer does.
-        let mut sq = 0f64;
-        for g in grads.values() {
-            sq += g
-                .sqr()
-                .and_then(|s| s.sum_all())
-                .and_then(|s| s.to_scalar::<f32>())
-                .map_err(cerr)? as f64;
-        }
-        let n = sq.sqrt();
-        if n > 1.0 {
-            for g in grads.values_mut() {
-                *g = (&*g / n).map_err(cerr)?;
-            }
-        }
+        clip_grads(&mut grads, 1.0).map_err(cerr)?;
         opt.step(&params, &grads, 5e-4).map_err(cerr)
     };
     step()?;

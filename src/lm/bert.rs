@@ -78,12 +78,7 @@ struct Norm {
 
 impl Norm {
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        let mean = x.mean_keepdim(D::Minus1)?;
-        let xc = x.broadcast_sub(&mean)?;
-        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
-        xc.broadcast_div(&(var + self.eps)?.sqrt()?)?
-            .broadcast_mul(&self.w)?
-            .broadcast_add(&self.b)
+        crate::lm::ops::layer_norm(x, &self.w, &self.b, self.eps)
     }
 }
 
@@ -237,13 +232,7 @@ impl BertPos {
             )
         })?;
         let wp = dir.join("model.safetensors");
-        let w = candle_core::safetensors::load(&wp, &dev)
-            .map_err(|e| Error::Other(format!("{}: {e}", wp.display())))?;
-        let w: HashMap<String, Tensor> = w
-            .into_iter()
-            .map(|(k, t)| Ok((k, t.to_dtype(candle_core::DType::F32)?)))
-            .collect::<CResult<_>>()
-            .map_err(|e| Error::Other(format!("{}: {e}", wp.display())))?;
+        let w = crate::lm::model_dir::load_f32(&wp, &dev)?;
         let model = BertTagger::from_tensors(config, &w)
             .map_err(|e| Error::Other(format!("{}: {e}", dir.display())))?;
         let tj = dir.join("tokenizer.json");

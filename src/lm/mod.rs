@@ -27,6 +27,11 @@ pub use api::{FinishReason, Generation, Generator, Sampling};
 
 use crate::error::Result;
 
+/// A candle error as corplex's (exit status 1: a model failure, not bad input).
+pub(crate) fn cerr(e: candle_core::Error) -> crate::error::Error {
+    crate::error::Error::Other(format!("model: {e}"))
+}
+
 /// Load a trained planner folder as a [`Generator`].
 pub fn load_generator(dir: &Path) -> Result<Box<dyn Generator>> {
     Ok(Box::new(sample::Planner::load(dir)?))

@@ -30,9 +30,7 @@ pub fn write_config(path: &Path, c: &Config) -> Result<()> {
         "attn_pdrop": 0.0,
         "tie_word_embeddings": true,
     });
-    let mut s = serde_json::to_string_pretty(&v).expect("json");
-    s.push('\n');
-    crate::output::write_atomic(path, s.as_bytes())
+    crate::output::write_json(path, &v)
 }
 
 /// Write named tensors as safetensors, atomically.
@@ -47,6 +45,16 @@ pub fn write_weights(path: &Path, w: &HashMap<String, Tensor>) -> Result<()> {
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
     Ok(())
+}
+
+/// Every tensor of a safetensors file, as f32 (checkpoints may be f16/bf16).
+pub fn load_f32(path: &Path, dev: &Device) -> Result<HashMap<String, Tensor>> {
+    let bad = |e: candle_core::Error| Error::Other(format!("{}: {e}", path.display()));
+    candle_core::safetensors::load(path, dev)
+        .map_err(bad)?
+        .into_iter()
+        .map(|(k, t)| Ok((k, t.to_dtype(candle_core::DType::F32).map_err(bad)?)))
+        .collect()
 }
 
 /// The tokenizer of a model folder.
@@ -97,14 +105,7 @@ pub fn load_hf(dir: &Path, dev: &Device) -> Result<(Bpe, Config, HashMap<String,
             dir.display()
         )));
     }
-    let w = candle_core::safetensors::load(&wp, dev)
-        .map_err(|e| Error::Other(format!("{}: {e}", wp.display())))?;
-    let w = w
-        .into_iter()
-        .map(|(k, t)| Ok((k, t.to_dtype(candle_core::DType::F32)?)))
-        .collect::<candle_core::Result<HashMap<_, _>>>()
-        .map_err(|e| Error::Other(format!("{}: {e}", wp.display())))?;
-    Ok((tok, config, w))
+    Ok((tok, config, load_f32(&wp, dev)?))
 }
 
 /// A model ready to generate.

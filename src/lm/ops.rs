@@ -19,7 +19,7 @@ impl CustomOp1 for Softmax {
         storage: &CpuStorage,
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let src = f32_slice(storage, layout, "softmax")?;
+        let src = contiguous::<f32>(storage, layout, "softmax")?;
         let dims = layout.shape().dims();
         let n = dims[dims.len() - 1];
         let mut dst = vec![0f32; src.len()];
@@ -51,6 +51,17 @@ impl CustomOp1 for Softmax {
         let sum = gs.sum_keepdim(D::Minus1)?;
         Ok(Some((gs - res.broadcast_mul(&sum)?)?))
     }
+}
+
+/// LayerNorm over the last dimension: `(x − mean) / √(var + eps) · w + b`
+/// (population variance, as PyTorch).
+pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> candle_core::Result<Tensor> {
+    let mean = x.mean_keepdim(D::Minus1)?;
+    let xc = x.broadcast_sub(&mean)?;
+    let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+    xc.broadcast_div(&(var + eps)?.sqrt()?)?
+        .broadcast_mul(w)?
+        .broadcast_add(b)
 }
 
 /// Largest absolute difference between two tensors of one shape.
@@ -117,14 +128,15 @@ fn gelu_grad(x: f32) -> f32 {
     0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * SQRT_2_OVER_PI * (1.0 + 3.0 * GELU_C * x * x)
 }
 
-fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(v) = s else {
-        candle_core::bail!("corplex {what}: f32 only")
-    };
+fn contiguous<'a, T: candle_core::WithDType>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    what: &str,
+) -> candle_core::Result<&'a [T]> {
     let Some((a, b)) = l.contiguous_offsets() else {
         candle_core::bail!("corplex {what}: input must be contiguous")
     };
-    Ok(&v[a..b])
+    Ok(&s.as_slice::<T>()?[a..b])
 }
 
 struct Gelu;
@@ -135,7 +147,7 @@ impl CustomOp1 for Gelu {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s, l, "gelu")?;
+        let x = contiguous::<f32>(s, l, "gelu")?;
         let mut y = vec![0f32; x.len()];
         y.par_chunks_mut(4096)
             .zip(x.par_chunks(4096))
@@ -167,8 +179,8 @@ impl candle_core::CustomOp2 for GeluGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s1, l1, "gelu grad")?;
-        let g = f32_slice(s2, l2, "gelu grad")?;
+        let x = contiguous::<f32>(s1, l1, "gelu grad")?;
+        let g = contiguous::<f32>(s2, l2, "gelu grad")?;
         let mut d = vec![0f32; x.len()];
         d.par_chunks_mut(4096)
             .zip(x.par_chunks(4096).zip(g.par_chunks(4096)))
@@ -216,16 +228,6 @@ mod gelu_tests {
     }
 }
 
-fn u32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [u32]> {
-    let CpuStorage::U32(v) = s else {
-        candle_core::bail!("corplex {what}: targets must be u32")
-    };
-    let Some((a, b)) = l.contiguous_offsets() else {
-        candle_core::bail!("corplex {what}: targets must be contiguous")
-    };
-    Ok(&v[a..b])
-}
-
 struct CrossEntropy;
 
 impl candle_core::CustomOp2 for CrossEntropy {
@@ -241,8 +243,8 @@ impl candle_core::CustomOp2 for CrossEntropy {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s1, l1, "cross entropy")?;
-        let t = u32_slice(s2, l2, "cross entropy")?;
+        let x = contiguous::<f32>(s1, l1, "cross entropy")?;
+        let t = contiguous::<u32>(s2, l2, "cross entropy")?;
         let (n, v) = l1.shape().dims2()?;
         if t.len() != n {
             candle_core::bail!("corplex cross entropy: {n} rows but {} targets", t.len())
@@ -287,9 +289,9 @@ impl candle_core::CustomOp3 for CrossEntropyGrad {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s1, l1, "cross entropy grad")?;
-        let t = u32_slice(s2, l2, "cross entropy grad")?;
-        let g = f32_slice(s3, l3, "cross entropy grad")?;
+        let x = contiguous::<f32>(s1, l1, "cross entropy grad")?;
+        let t = contiguous::<u32>(s2, l2, "cross entropy grad")?;
+        let g = contiguous::<f32>(s3, l3, "cross entropy grad")?;
         let (_, v) = l1.shape().dims2()?;
         let mut d = vec![0f32; x.len()];
         d.par_chunks_mut(v)

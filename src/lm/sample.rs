@@ -10,16 +10,13 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
 use crate::lm::api::{FinishReason, Generation, Generator, Sampling};
+use crate::lm::cerr;
 use crate::lm::gpt2::{Gpt2, KvCache};
 use crate::lm::model_dir;
 use crate::lm::tokenizer::Bpe;
 
-fn cerr(e: candle_core::Error) -> Error {
-    Error::Other(format!("model: {e}"))
-}
-
 /// Pick the next token from one row of logits.
-pub fn pick(logits: &mut [f32], s: &Sampling, rng: &mut ChaCha8Rng) -> u32 {
+pub fn pick(logits: &[f32], s: &Sampling, rng: &mut ChaCha8Rng) -> u32 {
     if s.temperature <= 0.0 {
         let mut best = 0;
         for (i, &v) in logits.iter().enumerate() {
@@ -149,8 +146,7 @@ pub fn generate_ids(
             if done[r].is_some() {
                 continue;
             }
-            let mut row = rows[r].clone();
-            let t = pick(&mut row, s, &mut rngs[r]);
+            let t = pick(&rows[r], s, &mut rngs[r]);
             if eos.contains(&t) {
                 done[r] = Some(FinishReason::Stop);
             } else {

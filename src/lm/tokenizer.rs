@@ -37,6 +37,15 @@ impl std::fmt::Debug for Bpe {
     }
 }
 
+/// GPT-2's pipeline around a BPE model: byte-level pre-tokenizer (no
+/// prefix space, GPT-2's split regex) and decoder.
+fn byte_level(bpe: BPE) -> Tokenizer {
+    let mut t = Tokenizer::new(bpe);
+    t.with_pre_tokenizer(Some(ByteLevel::new(false, true, true)));
+    t.with_decoder(Some(ByteLevel::default()));
+    t
+}
+
 fn tk_err(e: impl std::fmt::Display) -> Error {
     Error::Other(format!("tokenizer: {e}"))
 }
@@ -49,13 +58,7 @@ impl Bpe {
         let m = dir.path().join("merges.txt");
         std::fs::write(&v, GPT2_VOCAB).map_err(|e| Error::io(&v, e))?;
         std::fs::write(&m, GPT2_MERGES).map_err(|e| Error::io(&m, e))?;
-        let bpe = BPE::from_file(&v.to_string_lossy(), &m.to_string_lossy())
-            .build()
-            .map_err(tk_err)?;
-        let mut t = Tokenizer::new(bpe);
-        t.with_pre_tokenizer(Some(ByteLevel::new(false, true, true)));
-        t.with_decoder(Some(ByteLevel::default()));
-        Self::with_specials(t)
+        Self::load_vocab_merges(&v, &m)
     }
 
     /// Train a byte-level BPE of `vocab_size` tokens (special tokens
@@ -72,9 +75,7 @@ impl Bpe {
             .initial_alphabet(ByteLevel::alphabet().into_iter().collect())
             .build()
             .into();
-        let mut t = Tokenizer::new(BPE::default());
-        t.with_pre_tokenizer(Some(ByteLevel::new(false, true, true)));
-        t.with_decoder(Some(ByteLevel::default()));
+        let mut t = byte_level(BPE::default());
         // Special tokens are added afterwards; keep them out of the merges.
         let cleaned = texts.map(|s| {
             let mut s = s.as_ref().to_string();
@@ -117,10 +118,7 @@ impl Bpe {
         let bpe = BPE::from_file(&vocab.to_string_lossy(), &merges.to_string_lossy())
             .build()
             .map_err(|e| Error::Other(format!("{}: {e}", vocab.display())))?;
-        let mut t = Tokenizer::new(bpe);
-        t.with_pre_tokenizer(Some(ByteLevel::new(false, true, true)));
-        t.with_decoder(Some(ByteLevel::default()));
-        Self::with_specials(t)
+        Self::with_specials(byte_level(bpe))
     }
 
     /// Write `tokenizer.json` atomically.

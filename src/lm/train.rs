@@ -21,8 +21,8 @@ use crate::cost::Dataset;
 use crate::error::{Error, Result};
 use crate::lm::data::{self, Batch, Example, LossOn};
 use crate::lm::gpt2::{Config, Gpt2};
-use crate::lm::model_dir;
 use crate::lm::tokenizer::Bpe;
+use crate::lm::{cerr, model_dir};
 
 /// Every hyperparameter of a run (saved as `train_config.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -242,10 +242,6 @@ pub fn batch_loss(model: &Gpt2, b: &Batch, dev: &Device) -> candle_core::Result<
     (per_token * mask)?.sum_all()? / n
 }
 
-fn cerr(e: candle_core::Error) -> Error {
-    Error::Other(format!("model: {e}"))
-}
-
 /// Train; returns the final validation loss.
 pub fn train(
     ds: &Dataset,
@@ -272,7 +268,7 @@ pub fn train(
     }
     // Tokenizer and model shape: fixed at the start of a run, reread on resume.
     let (tok, config, mut weights) = if resuming {
-        let saved: TrainConfig = read_json(&out.join("train_config.json"))?;
+        let saved: TrainConfig = crate::output::read_json(&out.join("train_config.json"))?;
         if saved != *cfg {
             return Err(Error::Usage(format!(
                 "--resume with different settings than the run in {} (see its train_config.json)",
@@ -280,13 +276,13 @@ pub fn train(
             )));
         }
         let tok = Bpe::load(&out.join("tokenizer.json"))?;
-        let config: Config = read_json(&out.join("config.json"))?;
+        let config: Config = model_dir::load_config(out)?;
         (tok, config, None)
     } else {
         let (tok, config, weights) = fresh_model(ds, cfg, &dev)?;
         tok.save(&out.join("tokenizer.json"))?;
         model_dir::write_config(&out.join("config.json"), &config)?;
-        write_json(&out.join("train_config.json"), cfg)?;
+        crate::output::write_json(&out.join("train_config.json"), cfg)?;
         (tok, config, Some(weights))
     };
     let max_len = cfg.max_len.min(config.n_positions);
@@ -310,7 +306,7 @@ pub fn train(
     };
     let mut opt_state = None;
     if resuming {
-        state = read_json(&pointer)?;
+        state = crate::output::read_json(&pointer)?;
         let ck = out.join(&state.dir);
         weights =
             Some(candle_core::safetensors::load(ck.join("model.safetensors"), &dev).map_err(cerr)?);
@@ -542,7 +538,8 @@ fn fresh_model(
     Ok((tok, config, w))
 }
 
-fn clip_grads(grads: &mut HashMap<String, Tensor>, max: f64) -> candle_core::Result<f64> {
+/// Scale gradients so their global L2 norm is at most `max`; returns the norm.
+pub fn clip_grads(grads: &mut HashMap<String, Tensor>, max: f64) -> candle_core::Result<f64> {
     let mut sq = 0f64;
     for g in grads.values() {
         sq += g
@@ -610,7 +607,7 @@ fn checkpoint(
     let _ = std::fs::remove_dir_all(&dest);
     std::fs::rename(&tmp, &dest).map_err(|e| Error::io(&dest, e))?;
     let previous = std::mem::replace(&mut state.dir, name);
-    write_json(&out.join("checkpoint.json"), state)?;
+    crate::output::write_json(&out.join("checkpoint.json"), state)?;
     if !previous.is_empty() && previous != state.dir {
         let _ = std::fs::remove_dir_all(out.join(previous));
     }
@@ -640,22 +637,6 @@ fn open_metrics(path: &Path, keep_upto: Option<usize>) -> Result<std::fs::File> 
         .append(true)
         .open(path)
         .map_err(|e| Error::io(path, e))
-}
-
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let s = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&s).map_err(|e| {
-        Error::input(
-            crate::error::Location::file(path).at_line(e.line() as u64),
-            e.to_string(),
-        )
-    })
-}
-
-fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
-    let mut s = serde_json::to_string_pretty(v).map_err(|e| Error::Other(e.to_string()))?;
-    s.push('\n');
-    crate::output::write_atomic(path, s.as_bytes())
 }
 
 #[cfg(test)]

@@ -28,6 +28,8 @@ pub struct Settings {
     pub entropy_base: Base,
     /// Entropy normalization.
     pub entropy_norm: Norm,
+    /// Keep the lowercased vocabulary (profiles need it; counts do not).
+    pub vocabulary: bool,
 }
 
 impl Settings {
@@ -45,16 +47,17 @@ impl Settings {
             tree_style: self.tree_style,
             entropy_base: self.entropy_base,
             entropy_norm: self.entropy_norm,
+            vocabulary: self.vocabulary,
         })
     }
 }
 
 /// Items per parallel chunk.
-const CHUNK_ITEMS: usize = 16384;
+const CHUNK_ITEMS: usize = 4096;
 /// Bytes of text per parallel chunk (whichever limit comes first).
-const CHUNK_BYTES: usize = 4 << 20;
-/// Chunks being analysed at once while the reader goes on.
-const MAX_IN_FLIGHT: usize = 4;
+const CHUNK_BYTES: usize = 256 << 10;
+/// Chunks being analysed or queued at once while the reader goes on.
+const MAX_IN_FLIGHT: usize = 8;
 
 /// The result of analysing one corpus.
 #[derive(Debug, Clone, Serialize)]
@@ -123,46 +126,78 @@ pub fn analyze_spec(
     // Chunks are analysed on the thread pool while the reader goes on; at most
     // MAX_IN_FLIGHT chunks are held at once. Merging is exact and
     // order-independent, so the result does not depend on scheduling.
-    let (tx, rx) = std::sync::mpsc::channel::<Accumulator>();
+    // Each chunk is one task on the thread pool, analysed item by item into
+    // an accumulator taken from a shared free list and put back after, so
+    // there are about as many accumulators as busy threads and they are
+    // merged once, at the end (merging a corpus's types chunk by chunk would
+    // cost more than filling them). At most MAX_IN_FLIGHT chunks are held
+    // at once. Merging is exact and order-independent, so the result does
+    // not depend on scheduling.
+    let pool: Arc<std::sync::Mutex<Vec<Accumulator>>> = Arc::default();
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
     let mut in_flight = 0usize;
-    let mut total = Accumulator::default();
+    let mut items = 0u64;
     let mut chunk: Vec<String> = Vec::with_capacity(CHUNK_ITEMS);
     let mut chunk_bytes = 0usize;
-    let collect = |total: &mut Accumulator, in_flight: &mut usize, limit: usize| {
+    let collect = |in_flight: &mut usize, limit: usize| {
         while *in_flight > limit {
-            total.merge(
-                rx.recv()
-                    .expect("analysis workers send one result per chunk"),
-            );
+            rx.recv()
+                .expect("analysis workers signal once per chunk");
             *in_flight -= 1;
             pb.set_position(counter.load(Ordering::Relaxed));
-            pb.set_message(format!("{} items", total.items));
         }
     };
-    let submit = |chunk: &mut Vec<String>, total: &mut Accumulator, in_flight: &mut usize| {
+    let submit = |chunk: &mut Vec<String>, in_flight: &mut usize, items: &mut u64| {
         let work = std::mem::replace(chunk, Vec::with_capacity(CHUNK_ITEMS));
-        let tx = tx.clone();
+        *items += work.len() as u64;
+        let (tx, pool) = (tx.clone(), pool.clone());
         rayon::spawn(move || {
-            let _ = tx.send(accumulate(work, &cx));
+            let mut acc = pool
+                .lock()
+                .map(|mut p| p.pop())
+                .unwrap_or_default()
+                .unwrap_or_default();
+            let mut doc = Doc::default();
+            for text in work {
+                doc.reset(text);
+                if let Some(p) = cx.pipeline {
+                    p.annotate(&mut doc);
+                }
+                acc.add(&doc, &cx);
+            }
+            if let Ok(mut p) = pool.lock() {
+                p.push(acc);
+            }
+            let _ = tx.send(());
         });
         *in_flight += 1;
-        collect(total, in_flight, MAX_IN_FLIGHT);
+        collect(in_flight, MAX_IN_FLIGHT);
+        pb.set_message(format!("{items} items"));
     };
     let report: ReadReport =
         corpus::read_spec(spec, opts, Some(counter.clone()), &mut |item: Item| {
             chunk_bytes += item.text.len();
             chunk.push(item.text);
             if chunk.len() >= CHUNK_ITEMS || chunk_bytes >= CHUNK_BYTES {
-                submit(&mut chunk, &mut total, &mut in_flight);
+                submit(&mut chunk, &mut in_flight, &mut items);
                 chunk_bytes = 0;
             }
             Ok(())
         })
-        .inspect_err(|_| collect(&mut total, &mut in_flight, 0))?;
+        .inspect_err(|_| collect(&mut in_flight, 0))?;
     if !chunk.is_empty() {
-        submit(&mut chunk, &mut total, &mut in_flight);
+        submit(&mut chunk, &mut in_flight, &mut items);
     }
-    collect(&mut total, &mut in_flight, 0);
+    collect(&mut in_flight, 0);
+    let accs = std::mem::take(
+        &mut *pool
+            .lock()
+            .map_err(|_| Error::Other("an analysis worker panicked".into()))?,
+    );
+    let total = accs.into_iter().fold(Accumulator::default(), |mut a, b| {
+        a.merge(b);
+        a
+    });
     pb.finish_and_clear();
     crate::syntax::bert_error()?;
     if total.items == 0 {

@@ -179,6 +179,7 @@ pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
         tree_style: args.tree_style,
         entropy_base: args.entropy_base,
         entropy_norm: args.entropy_norm,
+        vocabulary: false,
     };
     let opts = args.read.options()?;
     let specs: Vec<CorpusSpec> = args

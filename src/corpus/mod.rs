@@ -3,7 +3,7 @@
 //!
 //! One file per format: [`lines`] (plain text, one item per line, or a regex
 //! per line), [`json`] (JSONL and JSON arrays with a dotted field path),
-//! [`table`] (CSV, TSV, Parquet through polars), [`lima`] (both LIMA
+//! [`table`] (CSV and Parquet through polars, TSV streamed), [`lima`] (both LIMA
 //! layouts with a role filter), [`cost`] (COST `Dataset.json`, commands or
 //! steps), [`conllu`] (the `# text =` lines of CoNLL-U).
 //!
@@ -489,8 +489,8 @@ pub fn read_spec(
             Format::Lines => lines::read(path, field, opts, c, &mut report, sink)?,
             Format::Jsonl => json::read_jsonl(path, field, opts, c, &mut report, sink)?,
             Format::Json => json::read_json(path, field, opts, c, &mut report, sink)?,
-            Format::Csv => table::read_delimited(path, field, b',', opts, c, &mut report, sink)?,
-            Format::Tsv => table::read_delimited(path, field, b'\t', opts, c, &mut report, sink)?,
+            Format::Csv => table::read_csv(path, field, opts, c, &mut report, sink)?,
+            Format::Tsv => table::read_tsv(path, field, opts, c, &mut report, sink)?,
             Format::Parquet => table::read_parquet(path, field, opts, c, &mut report, sink)?,
             Format::Lima => lima::read(path, opts, c, &mut report, sink)?,
             Format::Cost => cost::read(path, field, opts, c, &mut report, sink)?,

@@ -1,8 +1,13 @@
-//! Tables: CSV and TSV (header row) and Apache Parquet, read with polars.
-//! FIELD names the column (or gives its 0-based index); without it, a
-//! column named `text`, `instruction` or `sentence`, else the last one.
-//! CSV follows RFC 4180 quoting; TSV has none (quotes are text). Parquet
-//! files are read in row slices, so memory stays bounded.
+//! Tables: CSV and TSV (header row) and Apache Parquet. FIELD names the
+//! column (or gives its 0-based index); without it, a column named `text`,
+//! `instruction` or `sentence`, else the last one.
+//!
+//! CSV follows RFC 4180 quoting and is read with polars. TSV
+//! (IANA `text/tab-separated-values`) has no quoting or escapes — a field
+//! cannot hold a tab or a line break, and quotes are text — so it is
+//! streamed line by line here: bounded memory, a bad line named by number,
+//! and analysis starts while the file is still being read. Parquet files
+//! are read with polars in row slices, so memory stays bounded.
 
 use std::io::Read;
 use std::path::Path;
@@ -11,7 +16,10 @@ use std::sync::Arc;
 
 use polars::prelude::*;
 
-use crate::corpus::{check_binary, emit, open_file, BytesRead, ReadOptions, ReadReport, Sink};
+use crate::corpus::{
+    bad, check_binary, emit, for_each_line, open_file, open_text, BytesRead, ReadOptions,
+    ReadReport, Sink,
+};
 use crate::error::{Error, Location, Result};
 
 /// Rows per Parquet slice.
@@ -85,11 +93,49 @@ fn emit_column(
     Ok(())
 }
 
-/// CSV (`sep = b','`) or TSV (`sep = b'\t'`) with a header row.
-pub fn read_delimited(
+/// TSV with a header row, streamed: a line's cells are split at tabs; a
+/// line with fewer cells than the chosen column has none there (a null
+/// cell, reported with `--skip-bad`), extra cells are ignored.
+pub fn read_tsv(
     path: &Path,
     field: Option<&str>,
-    sep: u8,
+    opts: &ReadOptions,
+    counter: Option<BytesRead>,
+    report: &mut ReadReport,
+    sink: &mut Sink<'_>,
+) -> Result<()> {
+    let file_loc = Location::file(path);
+    let mut column: Option<(usize, Location)> = None;
+    let mut r = open_text(path, counter)?;
+    for_each_line(&mut r, path, &file_loc, opts, report, |line, text, report| {
+        let Some((idx, loc)) = &column else {
+            let names: Vec<String> = text.split('\t').map(str::to_string).collect();
+            let loc = file_loc.with_field(field);
+            let col = pick_column(&names, field, &loc)?;
+            let idx = names.iter().position(|n| *n == col).unwrap_or(0);
+            column = Some((idx, file_loc.with_field(Some(&col))));
+            return Ok(());
+        };
+        if text.is_empty() {
+            return Ok(());
+        }
+        match text.split('\t').nth(*idx) {
+            Some(cell) => emit(sink, report, cell),
+            None => {
+                if opts.skip_bad {
+                    bad(report, opts, Error::input(loc.at_line(line), "no cell in this column"))
+                } else {
+                    Ok(())
+                }
+            }
+        }
+    })
+}
+
+/// CSV with a header row (RFC 4180 quoting), read with polars.
+pub fn read_csv(
+    path: &Path,
+    field: Option<&str>,
     opts: &ReadOptions,
     counter: Option<BytesRead>,
     report: &mut ReadReport,
@@ -127,10 +173,8 @@ pub fn read_delimited(
             .with_n_rows(n_rows)
             .with_n_threads(Some(1))
             .map_parse_options(|p| {
-                // TSV has no quoting (IANA text/tab-separated-values): quotes are text
-                let quote = if sep == b'\t' { None } else { Some(b'"') };
-                p.with_separator(sep)
-                    .with_quote_char(quote)
+                p.with_separator(b',')
+                    .with_quote_char(Some(b'"'))
                     .with_truncate_ragged_lines(true)
             })
     };

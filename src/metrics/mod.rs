@@ -40,6 +40,8 @@ pub struct Context<'a> {
     pub entropy_base: entropy::Base,
     /// Entropy normalization.
     pub entropy_norm: entropy::Norm,
+    /// Keep the lowercased vocabulary (for profiles), not only type counts.
+    pub vocabulary: bool,
 }
 
 /// Which metric groups to compute.
@@ -132,7 +134,7 @@ impl Accumulator {
             self.readability.add(doc, cx.syllables);
         }
         if groups.types {
-            self.types.add(doc);
+            self.types.add(doc, cx.vocabulary);
         }
         if groups.lengths {
             self.lengths.add(doc);
@@ -176,8 +178,8 @@ impl Accumulator {
             words: groups.readability.then_some(r.words),
             syllables: groups.readability.then_some(r.syllables),
             kincaid: opt(groups.readability, r.kincaid()),
-            types: groups.types.then(|| self.types.lower().len() as u64),
-            types_raw: groups.types.then_some(self.types.raw.len() as u64),
+            types: groups.types.then(|| self.types.lower_len() as u64),
+            types_raw: groups.types.then_some(self.types.raw_len() as u64),
             words_per_sentence: opt(groups.lengths, self.lengths.mean()),
             words_per_sentence_var: opt(groups.lengths, self.lengths.var_pop()),
             doc_sentences: groups.lengths.then_some(self.lengths.n),

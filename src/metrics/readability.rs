@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::doc::Doc;
 use crate::text::chars::{is_space, is_word_char};
-use crate::text::syllables::Syllables;
+use crate::text::syllables::{Counter, Syllables};
 
 /// Additive readability counts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
@@ -96,10 +96,14 @@ impl Counts {
     /// Add one document: one pass over its text counts words, syllables and
     /// sentence pieces together.
     pub fn add(&mut self, doc: &Doc, syl: &Syllables) {
+        syl.with_counter(|syl| self.add_with(doc, syl));
+    }
+
+    fn add_with(&mut self, doc: &Doc, syl: &mut Counter) {
         let text = doc.text.as_str();
         let mut scan = PieceScan::default();
         let mut word = String::with_capacity(32);
-        let flush_word = |word: &mut String, s: &mut Counts| {
+        let flush_word = |word: &mut String, s: &mut Counts, syl: &mut Counter| {
             if !word.is_empty() {
                 s.words += 1;
                 s.syllables += syl.count(word) as u64;
@@ -162,7 +166,7 @@ impl Counts {
                     }
                     scan.step(c as char, kept, self);
                 }
-                flush_word(&mut word, self);
+                flush_word(&mut word, self, syl);
             } else {
                 for (k, c) in chunk.char_indices() {
                     let kept = c == '\'' && contraction_apostrophe(&text[start + k + 1..]);
@@ -171,7 +175,7 @@ impl Counts {
                     }
                     scan.step(c, kept, self);
                 }
-                flush_word(&mut word, self);
+                flush_word(&mut word, self, syl);
             }
             // the whitespace run after the chunk acts once
             if i < n {
@@ -186,7 +190,7 @@ impl Counts {
                 }
             }
         }
-        flush_word(&mut word, self);
+        flush_word(&mut word, self, syl);
         if !text.ends_with(is_ts_terminal) {
             scan.step('.', false, self);
         }

@@ -1,45 +1,124 @@
 //! Word types: distinct non-punctuation tokens, raw case and lowercased.
 //!
-//! Only raw-case types are collected per token; the lowercased types are the
-//! lowercased raw types, derived once at the end.
+//! A type is held as the 128-bit XXH3 hash of its text, not the text: sets
+//! of fixed-size keys are cheap to fill, to merge across chunks and to
+//! drop, and the count is the number of distinct keys. With 128 bits the
+//! chance that any two of a billion distinct types collide is below
+//! 10⁻²⁰, so the counts are exact for any corpus a machine can hold.
+//! Lowercased keys are made only when a raw type is new to the set; the
+//! lowercased strings themselves (a profile's vocabulary) are kept only
+//! when asked for.
 
 use rustc_hash::FxHashSet;
+use xxhash_rust::xxh3::xxh3_128;
 
 use crate::doc::Doc;
 
-/// The set of raw-case word types seen.
+/// Word types seen: raw case and lowercased, as 128-bit keys.
 #[derive(Debug, Clone, Default)]
 pub struct Types {
     /// Raw-case types.
-    pub raw: FxHashSet<String>,
+    pub raw: FxHashSet<u128>,
+    /// Lowercased types.
+    pub lower: FxHashSet<u128>,
+    /// The lowercased types' text, when kept (see [`Types::add`]).
+    pub words: FxHashSet<String>,
+}
+
+/// The key of a type's text.
+#[inline]
+fn key(s: &str) -> u128 {
+    xxh3_128(s.as_bytes())
+}
+
+/// The key of a type's lowercased text (no allocation for short ASCII).
+fn lower_key(s: &str) -> u128 {
+    let b = s.as_bytes();
+    if !b.iter().any(u8::is_ascii_uppercase) && s.is_ascii() {
+        return key(s);
+    }
+    if s.is_ascii() && b.len() <= 64 {
+        let mut buf = [0u8; 64];
+        for (d, c) in buf.iter_mut().zip(b) {
+            *d = c.to_ascii_lowercase();
+        }
+        return xxh3_128(&buf[..b.len()]);
+    }
+    key(&s.to_lowercase())
 }
 
 impl Types {
-    /// Add the non-punctuation tokens of a document.
-    pub fn add(&mut self, doc: &Doc) {
+    /// Add the non-punctuation tokens of a document; with `keep_words`,
+    /// also collect the lowercased text of each new type.
+    pub fn add(&mut self, doc: &Doc, keep_words: bool) {
         for (i, t) in doc.tokens.iter().enumerate() {
             if t.is_punct() {
                 continue;
             }
             let s = doc.token_text(i);
-            if !self.raw.contains(s) {
-                self.raw.insert(s.to_string());
+            if self.raw.insert(key(s)) {
+                self.lower.insert(lower_key(s));
+                if keep_words {
+                    self.words.insert(s.to_lowercase());
+                }
             }
         }
     }
 
     /// Union with another set of types.
-    pub fn merge(&mut self, o: Types) {
+    pub fn merge(&mut self, mut o: Types) {
         if self.raw.len() < o.raw.len() {
-            let mine = std::mem::replace(self, o);
-            self.raw.extend(mine.raw);
-        } else {
-            self.raw.extend(o.raw);
+            std::mem::swap(self, &mut o);
         }
+        self.raw.extend(o.raw);
+        self.lower.extend(o.lower);
+        self.words.extend(o.words);
     }
 
-    /// The lowercased types.
-    pub fn lower(&self) -> FxHashSet<String> {
-        self.raw.iter().map(|s| s.to_lowercase()).collect()
+    /// Number of raw-case types.
+    pub fn raw_len(&self) -> usize {
+        self.raw.len()
+    }
+
+    /// Number of lowercased types.
+    pub fn lower_len(&self) -> usize {
+        self.lower.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn types(items: &[&str]) -> Types {
+        let mut t = Types::default();
+        for it in items {
+            t.add(&Doc::new(*it), true);
+        }
+        t
+    }
+
+    #[test]
+    fn raw_and_lower_counts() {
+        let t = types(&["The cat saw the Cat.", "THE dog; Éclair éclair ÉCLAIR"]);
+        // raw: The cat saw the Cat THE dog Éclair éclair ÉCLAIR
+        assert_eq!(t.raw_len(), 10);
+        // lower: the cat saw dog éclair
+        assert_eq!(t.lower_len(), 5);
+        assert_eq!(t.words.len(), 5);
+        assert!(t.words.contains("éclair"));
+    }
+
+    #[test]
+    fn merge_is_a_union_in_any_order() {
+        let (a, b) = (types(&["a b C d"]), types(&["c D e", "F"]));
+        let mut ab = a.clone();
+        ab.merge(b.clone());
+        let mut ba = b;
+        ba.merge(a);
+        assert_eq!((ab.raw_len(), ab.lower_len()), (8, 6));
+        assert_eq!((ba.raw_len(), ba.lower_len()), (8, 6));
+        assert_eq!(ab.raw, ba.raw);
+        assert_eq!(ab.lower, ba.lower);
     }
 }

@@ -81,7 +81,11 @@ pub fn analyze_registry(
         ProgressBar::new(present.len() as u64)
     };
     pb.set_message("corpora");
-    let settings = Settings::default();
+    // profiles carry the vocabulary (compare's unseen-token share)
+    let settings = Settings {
+        vocabulary: true,
+        ..Settings::default()
+    };
     let opts = ReadOptions::default();
     // One OS thread per corpus feeds the shared pool (analyze_spec blocks on
     // its chunk results, so it must not run on a pool thread itself).

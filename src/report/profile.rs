@@ -97,8 +97,7 @@ impl Profile {
     ) -> Profile {
         let r = &acc.readability;
         let l = &acc.lengths;
-        let lower = acc.types.lower();
-        let mut vocabulary: Vec<String> = lower.into_iter().collect();
+        let mut vocabulary: Vec<String> = acc.types.words.iter().cloned().collect();
         vocabulary.sort_unstable();
         let family_counts = FAMILY_KEYS
             .iter()
@@ -131,8 +130,8 @@ impl Profile {
                 tokens: l.tokens,
             },
             types: TypeCounts {
-                lower: vocabulary.len() as u64,
-                raw: acc.types.raw.len() as u64,
+                lower: acc.types.lower_len() as u64,
+                raw: acc.types.raw_len() as u64,
             },
             depth_hist: acc.depth.hist.clone(),
             entropy_tokens: acc.entropy.tokens,

@@ -20,6 +20,8 @@ use crate::error::{Error, Location, Result};
 
 /// Most unknown words memoized per thread before the memo is cleared.
 const OOV_MEMO_MAX: usize = 200_000;
+/// Slots (log2) of the per-thread cache in front of the table.
+const HOT_BITS: u32 = 12;
 
 /// The committed table (see `models/README.md`).
 const TABLE: &str = include_str!("../../models/cmudict_syllables.tsv");
@@ -82,7 +84,67 @@ impl Dict {
     }
 }
 
+/// A per-thread direct-mapped cache of short words' counts in front of the
+/// table: frequent words (most of running text) are answered from a few
+/// kilobytes that stay in L1 instead of a probe into the 126k-word table.
+struct Hot {
+    /// Packed word (0 = empty slot).
+    keys: Vec<u64>,
+    vals: Vec<u8>,
+}
+
+impl Hot {
+    fn new() -> Hot {
+        Hot {
+            keys: vec![0; 1 << HOT_BITS],
+            vals: vec![0; 1 << HOT_BITS],
+        }
+    }
+}
+
+/// A syllable counter with this thread's cache borrowed: see
+/// [`Syllables::with_counter`].
+pub struct Counter<'a> {
+    syl: &'a Syllables,
+    hot: &'a mut Hot,
+}
+
+impl Counter<'_> {
+    /// Syllables of a lowercase word, as [`Syllables::count`].
+    #[inline]
+    pub fn count(&mut self, lower: &str) -> u32 {
+        let b = lower.as_bytes();
+        if b.is_empty() || b.len() > 8 || b.contains(&0) {
+            return self.syl.count(lower);
+        }
+        let key = Dict::pack(b) as u64;
+        let slot = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - HOT_BITS)) as usize;
+        if self.hot.keys[slot] == key {
+            return self.hot.vals[slot] as u32;
+        }
+        let n = self.syl.count(lower);
+        if n <= u8::MAX as u32 {
+            self.hot.keys[slot] = key;
+            self.hot.vals[slot] = n as u8;
+        }
+        n
+    }
+}
+
 impl Syllables {
+    /// Run `f` with a counter that uses this thread's cache of frequent
+    /// words (same answers as [`Syllables::count`], faster on running text).
+    pub fn with_counter<R>(&self, f: impl FnOnce(&mut Counter) -> R) -> R {
+        thread_local! {
+            static HOT: RefCell<Option<Hot>> = const { RefCell::new(None) };
+        }
+        HOT.with(|h| {
+            let mut h = h.borrow_mut();
+            let hot = h.get_or_insert_with(Hot::new);
+            f(&mut Counter { syl: self, hot })
+        })
+    }
+
     /// The counter over the embedded table and patterns, built once.
     pub fn global() -> &'static Syllables {
         static S: OnceLock<Syllables> = OnceLock::new();
@@ -210,5 +272,21 @@ mod tests {
         assert_eq!(s.lookup("corplexity"), None);
         assert!(s.count("corplexity") >= 3);
         assert_eq!(s.count("ab"), 1);
+    }
+
+    #[test]
+    fn cached_counter_agrees_with_count() {
+        let s = Syllables::global();
+        let words = [
+            "the", "syllable", "corplexity", "a", "extraordinary", "don't", "é", "the",
+            "syllable", "zzyzx", "hyphenation", "ab", "the",
+        ];
+        s.with_counter(|c| {
+            for _ in 0..3 {
+                for w in words {
+                    assert_eq!(c.count(w), s.count(w), "{w}");
+                }
+            }
+        });
     }
 }

@@ -55,7 +55,7 @@ impl Settings {
 /// Items per parallel chunk.
 const CHUNK_ITEMS: usize = 4096;
 /// Bytes of text per parallel chunk (whichever limit comes first).
-const CHUNK_BYTES: usize = 256 << 10;
+const CHUNK_BYTES: usize = 64 << 10;
 /// Chunks being analysed or queued at once while the reader goes on.
 const MAX_IN_FLIGHT: usize = 8;
 
@@ -141,8 +141,7 @@ pub fn analyze_spec(
     let mut chunk_bytes = 0usize;
     let collect = |in_flight: &mut usize, limit: usize| {
         while *in_flight > limit {
-            rx.recv()
-                .expect("analysis workers signal once per chunk");
+            rx.recv().expect("analysis workers signal once per chunk");
             *in_flight -= 1;
             pb.set_position(counter.load(Ordering::Relaxed));
         }

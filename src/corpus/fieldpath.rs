@@ -52,16 +52,16 @@ impl FieldPath {
     }
 
     /// Push every string the path selects in `v`.
-    pub fn select(&self, v: &Value, out: &mut Vec<String>) -> Result<(), Missing> {
+    pub fn select<'v>(&self, v: &'v Value, out: &mut Vec<&'v str>) -> Result<(), Missing> {
         select(v, &self.0, out)
     }
 }
 
-fn select(v: &Value, parts: &[String], out: &mut Vec<String>) -> Result<(), Missing> {
+fn select<'v>(v: &'v Value, parts: &[String], out: &mut Vec<&'v str>) -> Result<(), Missing> {
     let Some((head, rest)) = parts.split_first() else {
         match v {
-            Value::String(s) => out.push(s.clone()),
-            Value::Array(a) => out.extend(a.iter().filter_map(|x| x.as_str().map(str::to_string))),
+            Value::String(s) => out.push(s),
+            Value::Array(a) => out.extend(a.iter().filter_map(|x| x.as_str())),
             _ => {}
         }
         return Ok(());
@@ -108,7 +108,7 @@ mod tests {
     fn sel(v: &Value, p: &str) -> Vec<String> {
         let mut out = vec![];
         FieldPath::parse(Some(p)).select(v, &mut out).unwrap();
-        out
+        out.into_iter().map(str::to_string).collect()
     }
 
     #[test]

@@ -17,7 +17,7 @@ use crate::error::{Error, Location, Result};
 
 /// Select the strings of one record, with a clear error for a missing key
 /// or an object given without a field.
-fn select(v: &Value, path: &FieldPath, loc: &Location) -> Result<Vec<String>> {
+fn select<'v>(v: &'v Value, path: &FieldPath, loc: &Location) -> Result<Vec<&'v str>> {
     let mut out = Vec::new();
     if path.is_empty() {
         if let Value::Object(m) = v {
@@ -53,8 +53,11 @@ pub fn read_jsonl(
             return Ok(());
         }
         let at = loc.at_line(line);
-        let texts = parse_line(text, &at).and_then(|v| select(&v, &fp, &at));
-        match texts {
+        let v = match parse_line(text, &at) {
+            Ok(v) => v,
+            Err(e) => return bad(report, opts, e),
+        };
+        match select(&v, &fp, &at) {
             Ok(texts) => texts.iter().try_for_each(|t| emit(sink, report, t)),
             Err(e) => bad(report, opts, e),
         }
@@ -107,22 +110,39 @@ impl<'de> Visitor<'de> for Elements<'_, '_> {
     }
 }
 
+/// Files up to this size are read into memory and parsed from the buffer
+/// (serde_json parses a slice several times faster than a reader); larger
+/// ones are streamed.
+const SLURP_MAX: u64 = 16 << 20;
+
 /// Stream the elements of a top-level JSON array to `each(record, value)`.
+/// `len` is the file's size, when known: a small file is parsed from memory.
 pub fn stream_array<R: Read>(
-    reader: R,
+    mut reader: R,
+    len: Option<u64>,
     loc: &Location,
     each: &mut dyn FnMut(u64, Value) -> Result<()>,
 ) -> Result<()> {
     let mut stop = None;
-    let mut de = serde_json::Deserializer::from_reader(reader);
-    let res = de.deserialize_seq(Elements {
+    let elements = Elements {
         each,
         stop: &mut stop,
-    });
+    };
+    let res = if len.is_some_and(|n| n <= SLURP_MAX) {
+        let mut buf = Vec::with_capacity(len.unwrap_or(0) as usize);
+        reader
+            .read_to_end(&mut buf)
+            .map_err(|e| Error::input(loc.clone(), format!("cannot read: {e}")))?;
+        let mut de = serde_json::Deserializer::from_slice(&buf);
+        de.deserialize_seq(elements).and_then(|_| de.end())
+    } else {
+        let mut de = serde_json::Deserializer::from_reader(reader);
+        de.deserialize_seq(elements).and_then(|_| de.end())
+    };
     if let Some(e) = stop {
         return Err(e);
     }
-    res.and_then(|_| de.end()).map_err(|e| {
+    res.map_err(|e| {
         Error::input(
             loc.at_line(e.line() as u64),
             format!(
@@ -173,18 +193,23 @@ pub fn read_json(
     let mut r = open_text(path, counter)?;
     match peek_start(&mut r, path)? {
         None => Ok(()),
-        Some(b'[') => stream_array(r, &loc, &mut |i, v| {
-            let at = loc.at_record(i);
-            match select(&v, &fp, &at) {
-                Ok(texts) => {
-                    for t in texts {
-                        emit(sink, report, &t)?;
+        Some(b'[') => stream_array(
+            r,
+            std::fs::metadata(path).ok().map(|m| m.len()),
+            &loc,
+            &mut |i, v| {
+                let at = loc.at_record(i);
+                match select(&v, &fp, &at) {
+                    Ok(texts) => {
+                        for t in texts {
+                            emit(sink, report, t)?;
+                        }
+                        Ok(())
                     }
-                    Ok(())
+                    Err(e) => bad(report, opts, e),
                 }
-                Err(e) => bad(report, opts, e),
-            }
-        }),
+            },
+        ),
         Some(_) => {
             let v: Value = serde_json::from_reader(r).map_err(|e| {
                 Error::input(
@@ -197,7 +222,7 @@ pub fn read_json(
                 )
             })?;
             for t in select(&v, &fp, &loc)? {
-                emit(sink, report, &t)?;
+                emit(sink, report, t)?;
             }
             Ok(())
         }

@@ -92,6 +92,7 @@ pub fn read(
         None => Ok(()),
         Some(b'[') => stream_array(
             r,
+            std::fs::metadata(path).ok().map(|m| m.len()),
             &loc,
             &mut |i, v| match alpaca_turns(&v, &loc.at_record(i)) {
                 Ok(turns) => {

@@ -107,29 +107,40 @@ pub fn read_tsv(
     let file_loc = Location::file(path);
     let mut column: Option<(usize, Location)> = None;
     let mut r = open_text(path, counter)?;
-    for_each_line(&mut r, path, &file_loc, opts, report, |line, text, report| {
-        let Some((idx, loc)) = &column else {
-            let names: Vec<String> = text.split('\t').map(str::to_string).collect();
-            let loc = file_loc.with_field(field);
-            let col = pick_column(&names, field, &loc)?;
-            let idx = names.iter().position(|n| *n == col).unwrap_or(0);
-            column = Some((idx, file_loc.with_field(Some(&col))));
-            return Ok(());
-        };
-        if text.is_empty() {
-            return Ok(());
-        }
-        match text.split('\t').nth(*idx) {
-            Some(cell) => emit(sink, report, cell),
-            None => {
-                if opts.skip_bad {
-                    bad(report, opts, Error::input(loc.at_line(line), "no cell in this column"))
-                } else {
-                    Ok(())
+    for_each_line(
+        &mut r,
+        path,
+        &file_loc,
+        opts,
+        report,
+        |line, text, report| {
+            let Some((idx, loc)) = &column else {
+                let names: Vec<String> = text.split('\t').map(str::to_string).collect();
+                let loc = file_loc.with_field(field);
+                let col = pick_column(&names, field, &loc)?;
+                let idx = names.iter().position(|n| *n == col).unwrap_or(0);
+                column = Some((idx, file_loc.with_field(Some(&col))));
+                return Ok(());
+            };
+            if text.is_empty() {
+                return Ok(());
+            }
+            match text.split('\t').nth(*idx) {
+                Some(cell) => emit(sink, report, cell),
+                None => {
+                    if opts.skip_bad {
+                        bad(
+                            report,
+                            opts,
+                            Error::input(loc.at_line(line), "no cell in this column"),
+                        )
+                    } else {
+                        Ok(())
+                    }
                 }
             }
-        }
-    })
+        },
+    )
 }
 
 /// CSV with a header row (RFC 4180 quoting), read with polars.

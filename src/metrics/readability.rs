@@ -14,7 +14,7 @@
 use serde::Serialize;
 
 use crate::doc::Doc;
-use crate::text::chars::{is_space, is_word_char};
+use crate::text::chars::{is_ascii_space_byte, is_space, is_word_char};
 use crate::text::syllables::{Counter, Syllables};
 
 /// Additive readability counts.
@@ -102,7 +102,7 @@ impl Counts {
     fn add_with(&mut self, doc: &Doc, syl: &mut Counter) {
         let text = doc.text.as_str();
         let mut scan = PieceScan::default();
-        let mut word = String::with_capacity(32);
+        let mut word = String::new();
         let flush_word = |word: &mut String, s: &mut Counts, syl: &mut Counter| {
             if !word.is_empty() {
                 s.words += 1;
@@ -114,51 +114,61 @@ impl Counts {
         let n = b.len();
         let mut i = 0;
         let mut low = [0u8; 32];
-        // (is the character at byte i whitespace, its length)
-        let char_at = |i: usize| -> (bool, usize) {
-            if b[i] < 0x80 {
-                (is_space(b[i] as char), 1)
-            } else {
-                let c = text[i..].chars().next().expect("char boundary");
-                (is_space(c), c.len_utf8())
-            }
-        };
         while i < n {
-            // one whitespace-delimited chunk at a time
+            // one whitespace-delimited chunk at a time, noting whether it is
+            // ASCII and whether all its bytes (all but the last) are letters
             let start = i;
+            let (mut ascii, mut alpha, mut alpha_but_last) = (true, true, true);
             while i < n {
-                let (space, len) = char_at(i);
-                if space {
-                    break;
+                let c = b[i];
+                if c < 0x80 {
+                    if is_ascii_space_byte(c) {
+                        break;
+                    }
+                    alpha_but_last = alpha;
+                    alpha &= c.is_ascii_alphabetic();
+                    i += 1;
+                } else {
+                    let c = text[i..].chars().next().expect("char boundary");
+                    if is_space(c) {
+                        break;
+                    }
+                    (ascii, alpha, alpha_but_last) = (false, false, false);
+                    i += c.len_utf8();
                 }
-                i += len;
             }
             let chunk = &text[start..i];
             let cb = chunk.as_bytes();
             // fast path: ASCII letters, then at most one punctuation mark
-            let (body, tail) = match cb.last() {
-                Some(&c)
-                    if cb.len() > 1 && matches!(c, b'.' | b',' | b'!' | b'?' | b';' | b':') =>
-                {
-                    (&cb[..cb.len() - 1], Some(c))
+            let (body, tail) = if alpha {
+                (cb, None)
+            } else {
+                match cb.last() {
+                    Some(&c)
+                        if alpha_but_last
+                            && cb.len() > 1
+                            && matches!(c, b'.' | b',' | b'!' | b'?' | b';' | b':') =>
+                    {
+                        (&cb[..cb.len() - 1], Some(c))
+                    }
+                    _ => (&cb[..0], None),
                 }
-                _ => (cb, None),
             };
-            if !body.is_empty()
-                && body.len() <= low.len()
-                && body.iter().all(u8::is_ascii_alphabetic)
-            {
-                for (k, &c) in body.iter().enumerate() {
-                    low[k] = c.to_ascii_lowercase();
-                }
-                let w = std::str::from_utf8(&low[..body.len()]).expect("ASCII");
+            if !body.is_empty() && body.len() <= low.len() {
                 self.words += 1;
-                self.syllables += syl.count(w) as u64;
+                self.syllables += if body.len() <= 16 {
+                    syl.count_ascii_letters(body)
+                } else {
+                    for (k, &c) in body.iter().enumerate() {
+                        low[k] = c.to_ascii_lowercase();
+                    }
+                    syl.count(std::str::from_utf8(&low[..body.len()]).expect("ASCII"))
+                } as u64;
                 scan.step(body[0] as char, false, self);
                 if let Some(t) = tail {
                     scan.step(t as char, false, self);
                 }
-            } else if chunk.is_ascii() {
+            } else if ascii {
                 for (k, &c) in cb.iter().enumerate() {
                     let kept = c == b'\'' && contraction_apostrophe(&text[start + k + 1..]);
                     if c.is_ascii_alphanumeric() || c == b'_' || kept {
@@ -182,11 +192,18 @@ impl Counts {
                 let c = text[i..].chars().next().expect("in bounds");
                 scan.step(c, false, self);
                 while i < n {
-                    let (space, len) = char_at(i);
-                    if !space {
-                        break;
+                    if b[i] < 0x80 {
+                        if !is_ascii_space_byte(b[i]) {
+                            break;
+                        }
+                        i += 1;
+                    } else {
+                        let c = text[i..].chars().next().expect("char boundary");
+                        if !is_space(c) {
+                            break;
+                        }
+                        i += c.len_utf8();
                     }
-                    i += len;
                 }
             }
         }

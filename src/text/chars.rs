@@ -13,6 +13,13 @@ pub fn is_space(c: char) -> bool {
     c.is_whitespace() || ('\u{1c}'..='\u{1f}').contains(&c)
 }
 
+/// [`is_space`] for an ASCII byte (`\t \n \x0b \x0c \r`, U+001C..U+001F,
+/// space); false for every byte ≥ 0x80.
+#[inline]
+pub fn is_ascii_space_byte(b: u8) -> bool {
+    matches!(b, b'\t'..=b'\r' | 0x1c..=0x1f | b' ')
+}
+
 /// Python's `re` `\w` for one character (str patterns, Unicode).
 #[inline]
 pub fn is_word_char(c: char) -> bool {
@@ -105,6 +112,13 @@ mod tests {
         assert!(is_word_char('a') && is_word_char('_') && is_word_char('é') && is_word_char('²'));
         assert!(!is_word_char('\'') && !is_word_char('-') && !is_word_char('\u{301}'));
         assert!(is_space('\u{1f}') && is_space('\u{a0}') && !is_space('\u{200b}'));
+        for b in 0u8..=255 {
+            assert_eq!(
+                is_ascii_space_byte(b),
+                b < 0x80 && is_space(b as char),
+                "{b}"
+            );
+        }
         assert!(
             is_punct_char('.') && is_punct_char('“') && !is_punct_char('$') && !is_punct_char('+')
         );

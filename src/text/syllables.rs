@@ -21,7 +21,7 @@ use crate::error::{Error, Location, Result};
 /// Most unknown words memoized per thread before the memo is cleared.
 const OOV_MEMO_MAX: usize = 200_000;
 /// Slots (log2) of the per-thread cache in front of the table.
-const HOT_BITS: u32 = 12;
+const HOT_BITS: u32 = 14;
 
 /// The committed table (see `models/README.md`).
 const TABLE: &str = include_str!("../../models/cmudict_syllables.tsv");
@@ -89,7 +89,7 @@ impl Dict {
 /// kilobytes that stay in L1 instead of a probe into the 126k-word table.
 struct Hot {
     /// Packed word (0 = empty slot).
-    keys: Vec<u64>,
+    keys: Vec<u128>,
     vals: Vec<u8>,
 }
 
@@ -114,15 +114,36 @@ impl Counter<'_> {
     #[inline]
     pub fn count(&mut self, lower: &str) -> u32 {
         let b = lower.as_bytes();
-        if b.is_empty() || b.len() > 8 || b.contains(&0) {
+        if b.is_empty() || b.len() > 16 || b.contains(&0) {
             return self.syl.count(lower);
         }
-        let key = Dict::pack(b) as u64;
-        let slot = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - HOT_BITS)) as usize;
+        let key = Dict::pack(b);
+        self.cached(key, || self.syl.count(lower))
+    }
+
+    /// Syllables of a word of 1–16 ASCII letters in any case (lowercased
+    /// here), as [`Syllables::count`] of its lowercase form.
+    #[inline]
+    pub fn count_ascii_letters(&mut self, w: &[u8]) -> u32 {
+        debug_assert!((1..=16).contains(&w.len()) && w.iter().all(u8::is_ascii_alphabetic));
+        // ASCII letters lowercase by setting bit 5 of every byte
+        let key = Dict::pack(w) | (u128::from_le_bytes([0x20; 16]) >> (8 * (16 - w.len())));
+        let syl = self.syl;
+        self.cached(key, || {
+            let bytes = key.to_le_bytes();
+            syl.count(std::str::from_utf8(&bytes[..w.len()]).expect("ASCII letters"))
+        })
+    }
+
+    /// The count for a packed word from the cache, else from `miss`.
+    #[inline]
+    fn cached(&mut self, key: u128, miss: impl FnOnce() -> u32) -> u32 {
+        let mix = (key as u64) ^ ((key >> 64) as u64).rotate_left(29);
+        let slot = (mix.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - HOT_BITS)) as usize;
         if self.hot.keys[slot] == key {
             return self.hot.vals[slot] as u32;
         }
-        let n = self.syl.count(lower);
+        let n = miss();
         if n <= u8::MAX as u32 {
             self.hot.keys[slot] = key;
             self.hot.vals[slot] = n as u8;
@@ -278,13 +299,34 @@ mod tests {
     fn cached_counter_agrees_with_count() {
         let s = Syllables::global();
         let words = [
-            "the", "syllable", "corplexity", "a", "extraordinary", "don't", "é", "the",
-            "syllable", "zzyzx", "hyphenation", "ab", "the",
+            "the",
+            "syllable",
+            "corplexity",
+            "a",
+            "extraordinary",
+            "don't",
+            "é",
+            "the",
+            "syllable",
+            "zzyzx",
+            "hyphenation",
+            "ab",
+            "the",
         ];
         s.with_counter(|c| {
             for _ in 0..3 {
                 for w in words {
                     assert_eq!(c.count(w), s.count(w), "{w}");
+                }
+                for w in [
+                    "The",
+                    "SYLLABLE",
+                    "syllable",
+                    "Corplexity",
+                    "aBcDeFgHiJkLmNoP",
+                ] {
+                    let want = s.count(&w.to_lowercase());
+                    assert_eq!(c.count_ascii_letters(w.as_bytes()), want, "{w}");
                 }
             }
         });

@@ -13,7 +13,7 @@
 use unicode_segmentation::UnicodeSegmentation;
 
 use crate::doc::{Gap, Token, TokenKind};
-use crate::text::chars::{is_pictograph, is_punct_char, is_space};
+use crate::text::chars::{is_ascii_space_byte, is_pictograph, is_punct_char, is_space};
 
 /// Abbreviations that keep their trailing period (lowercase, without it).
 const ABBREVIATIONS: &[&str] = &[
@@ -37,20 +37,29 @@ pub fn tokenize(text: &str) -> Vec<Token> {
 /// [`tokenize`] into a reused buffer (cleared first).
 pub fn tokenize_into(text: &str, out: &mut Vec<Token>) {
     out.clear();
+    let b = text.as_bytes();
     let mut pos = 0usize;
     let bytes_len = text.len();
     while pos < bytes_len {
         // skip whitespace, recording the gap on the previous token
         let ws_start = pos;
         let mut newlines = 0;
-        for c in text[pos..].chars() {
-            if !is_space(c) {
-                break;
+        while pos < bytes_len {
+            let c = b[pos];
+            if c < 0x80 {
+                if !is_ascii_space_byte(c) {
+                    break;
+                }
+                newlines += (c == b'\n') as u32;
+                pos += 1;
+            } else {
+                let c = text[pos..].chars().next().expect("char boundary");
+                if !is_space(c) {
+                    break;
+                }
+                newlines += matches!(c, '\u{2028}' | '\u{2029}' | '\u{85}') as u32;
+                pos += c.len_utf8();
             }
-            if c == '\n' || c == '\u{2028}' || c == '\u{2029}' || c == '\u{85}' {
-                newlines += 1;
-            }
-            pos += c.len_utf8();
         }
         if pos > ws_start {
             if let Some(last) = out.last_mut() {
@@ -65,15 +74,37 @@ pub fn tokenize_into(text: &str, out: &mut Vec<Token>) {
             break;
         }
         let chunk_start = pos;
-        let mut chunk_end = pos;
-        for c in text[pos..].chars() {
-            if is_space(c) {
-                break;
+        // ASCII letters and digits only so far, and any letter among them
+        let (mut alnum, mut alpha) = (true, false);
+        while pos < bytes_len {
+            let c = b[pos];
+            if c < 0x80 {
+                if is_ascii_space_byte(c) {
+                    break;
+                }
+                alnum &= c.is_ascii_alphanumeric();
+                alpha |= c.is_ascii_alphabetic();
+                pos += 1;
+            } else {
+                let c = text[pos..].chars().next().expect("char boundary");
+                if is_space(c) {
+                    break;
+                }
+                alnum = false;
+                pos += c.len_utf8();
             }
-            chunk_end += c.len_utf8();
         }
-        tokenize_chunk(text, chunk_start, chunk_end, out);
-        pos = chunk_end;
+        if alnum {
+            // fast path: a plain ASCII word or number is one token
+            let kind = if alpha {
+                TokenKind::Word
+            } else {
+                TokenKind::Number
+            };
+            push(out, chunk_start, pos, kind);
+        } else {
+            tokenize_chunk(text, chunk_start, pos, out);
+        }
     }
 }
 

@@ -37,6 +37,40 @@ pub enum Gap {
     Paragraph,
 }
 
+/// A whitespace-delimited chunk of [`Doc::text`] (the pieces of Python's
+/// `str.split()`): the tokenizer splits chunks into tokens, and textstat's
+/// word count is over chunks, so both read the one scan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Chunk {
+    /// Byte offset of the first byte.
+    pub start: u32,
+    /// Byte offset one past the last byte.
+    pub end: u32,
+    /// What the chunk is made of: the `Chunk::` flag constants.
+    pub flags: u8,
+    /// The whitespace after it.
+    pub gap: Gap,
+}
+
+impl Chunk {
+    /// Every byte is ASCII.
+    pub const ASCII: u8 = 1;
+    /// Every byte is an ASCII letter or digit.
+    pub const ALNUM: u8 = 2;
+    /// Some byte is an ASCII letter.
+    pub const ANY_ALPHA: u8 = 4;
+    /// Every byte is an ASCII letter.
+    pub const ALPHA: u8 = 8;
+    /// Every byte but the last is an ASCII letter.
+    pub const ALPHA_BUT_LAST: u8 = 16;
+
+    /// Whether all of `flags` are set.
+    #[inline]
+    pub fn is(&self, flags: u8) -> bool {
+        self.flags & flags == flags
+    }
+}
+
 /// One token: a byte span of [`Doc::text`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Token {
@@ -62,6 +96,8 @@ impl Token {
 pub struct Doc {
     /// The item's text (trimmed).
     pub text: String,
+    /// Whitespace-delimited chunks in text order.
+    pub chunks: Vec<Chunk>,
     /// Tokens in text order; together with whitespace they cover the text.
     pub tokens: Vec<Token>,
     /// Sentence bounds as token index ranges `[start, end)`, in order.
@@ -85,10 +121,14 @@ impl Doc {
     /// Tokenize and sentence-split `text`.
     pub fn new(text: impl Into<String>) -> Doc {
         let text = text.into();
-        let tokens = tokenize::tokenize(&text);
+        let mut chunks = Vec::new();
+        tokenize::chunks_into(&text, &mut chunks);
+        let mut tokens = Vec::with_capacity(text.len() / 4 + 1);
+        tokenize::tokenize_chunks_into(&text, &chunks, &mut tokens);
         let sents = sentences::split(&text, &tokens);
         Doc {
             text,
+            chunks,
             tokens,
             sents,
             syntax: None,
@@ -98,7 +138,8 @@ impl Doc {
     /// Refill this document with a new text, reusing its buffers.
     pub fn reset(&mut self, text: String) {
         self.text = text;
-        tokenize::tokenize_into(&self.text, &mut self.tokens);
+        tokenize::chunks_into(&self.text, &mut self.chunks);
+        tokenize::tokenize_chunks_into(&self.text, &self.chunks, &mut self.tokens);
         sentences::split_into(&self.text, &self.tokens, &mut self.sents);
         self.syntax = None;
     }

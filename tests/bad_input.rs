@@ -21,6 +21,33 @@ fn one_line(err: &str) -> &str {
 }
 
 #[test]
+fn tsv_bad_lines_are_named() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write(
+        d.path(),
+        "bad.tsv",
+        b"family\tinstruction\nx\tpush it\ny\tbad \xff line\nz\n",
+    );
+    let (code, err) = fails(p.to_str().unwrap(), &[]);
+    assert_eq!(code, 2);
+    let l = one_line(&err);
+    assert!(
+        l.contains("bad.tsv:3") && l.contains("invalid UTF-8"),
+        "{l}"
+    );
+    // --skip-bad skips the bad line and the row without the column, and says where
+    let out = corplex(&["analyze", "--json", "--skip-bad", p.to_str().unwrap()]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("skipped 2") && err.contains("bad.tsv:3"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["corpora"][0]["items"], 1);
+}
+
+#[test]
 fn invalid_utf8_names_the_line() {
     let d = tempfile::tempdir().unwrap();
     let p = write(d.path(), "bad.txt", b"good line\nbad \xff\xfe line\n");

@@ -76,6 +76,16 @@ fn csv_tsv_and_parquet() {
     assert_eq!(items(tsv.to_str().unwrap(), &[]), 2);
     assert_eq!(items(&format!("{}#family", tsv.display()), &[]), 2);
     assert_eq!(items(&format!("{}#0", tsv.display()), &[]), 2);
+    // TSV is streamed: CRLF line ends, blank lines, ragged rows (extra cells
+    // ignored, a missing cell is no item), a BOM before the header
+    let tsv2 = write(
+        d.path(),
+        "b.tsv",
+        b"\xEF\xBB\xBFfamily\tinstruction\r\nb2b\tpush the red moon\textra\r\n\r\nshort\r\nx\tmove it left\r\n",
+    );
+    assert_eq!(items(tsv2.to_str().unwrap(), &[]), 2);
+    assert_eq!(words(tsv2.to_str().unwrap(), &[]), 7);
+    assert_eq!(items(&format!("{}#family", tsv2.display()), &[]), 3);
     // a real Parquet file written by polars
     let mut df =
         df!("text" => ["pick the apple", "open the drawer", "close it"], "n" => [1i64, 2, 3])

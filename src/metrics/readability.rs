@@ -13,8 +13,8 @@
 
 use serde::Serialize;
 
-use crate::doc::Doc;
-use crate::text::chars::{is_ascii_space_byte, is_space, is_word_char};
+use crate::doc::{Chunk, Doc};
+use crate::text::chars::{is_space, is_word_char};
 use crate::text::syllables::{Counter, Syllables};
 
 /// Additive readability counts.
@@ -112,31 +112,23 @@ impl Counts {
         };
         let b = text.as_bytes();
         let n = b.len();
-        let mut i = 0;
         let mut low = [0u8; 32];
-        while i < n {
-            // one whitespace-delimited chunk at a time, noting whether it is
-            // ASCII and whether all its bytes (all but the last) are letters
-            let start = i;
-            let (mut ascii, mut alpha, mut alpha_but_last) = (true, true, true);
-            while i < n {
-                let c = b[i];
-                if c < 0x80 {
-                    if is_ascii_space_byte(c) {
-                        break;
-                    }
-                    alpha_but_last = alpha;
-                    alpha &= c.is_ascii_alphabetic();
-                    i += 1;
-                } else {
-                    let c = text[i..].chars().next().expect("char boundary");
-                    if is_space(c) {
-                        break;
-                    }
-                    (ascii, alpha, alpha_but_last) = (false, false, false);
-                    i += c.len_utf8();
-                }
-            }
+        let mut own = Vec::new();
+        let chunks = if doc.chunks.is_empty() && !text.is_empty() {
+            // a Doc built by hand, without its chunks
+            crate::text::tokenize::chunks_into(text, &mut own);
+            &own
+        } else {
+            &doc.chunks
+        };
+        for ch in chunks {
+            // one whitespace-delimited chunk at a time
+            let (start, i) = (ch.start as usize, ch.end as usize);
+            let (ascii, alpha, alpha_but_last) = (
+                ch.is(Chunk::ASCII),
+                ch.is(Chunk::ALPHA),
+                ch.is(Chunk::ALPHA_BUT_LAST),
+            );
             let chunk = &text[start..i];
             let cb = chunk.as_bytes();
             // fast path: ASCII letters, then at most one punctuation mark
@@ -157,7 +149,7 @@ impl Counts {
             if !body.is_empty() && body.len() <= low.len() {
                 self.words += 1;
                 self.syllables += if body.len() <= 16 {
-                    syl.count_ascii_letters(body)
+                    syl.count_ascii_letters(&b[start..], body.len())
                 } else {
                     for (k, &c) in body.iter().enumerate() {
                         low[k] = c.to_ascii_lowercase();
@@ -191,20 +183,6 @@ impl Counts {
             if i < n {
                 let c = text[i..].chars().next().expect("in bounds");
                 scan.step(c, false, self);
-                while i < n {
-                    if b[i] < 0x80 {
-                        if !is_ascii_space_byte(b[i]) {
-                            break;
-                        }
-                        i += 1;
-                    } else {
-                        let c = text[i..].chars().next().expect("char boundary");
-                        if !is_space(c) {
-                            break;
-                        }
-                        i += c.len_utf8();
-                    }
-                }
             }
         }
         flush_word(&mut word, self, syl);
@@ -294,6 +272,18 @@ mod tests {
             let c = counts(&[text]);
             assert_eq!((c.sentences(), c.words, c.syllables), want, "{text}");
         }
+    }
+
+    #[test]
+    fn a_doc_without_chunks_counts_the_same() {
+        let text = "  Dr. Smith's well-known café: 3.5 p.m.! Then\t\nwe left… (quietly)";
+        let mut bare = Doc::new(text);
+        bare.chunks.clear();
+        let (mut a, mut b) = (Counts::default(), Counts::default());
+        a.add(&Doc::new(text), Syllables::global());
+        b.add(&bare, Syllables::global());
+        assert_eq!(a, b);
+        assert!(a.words > 0);
     }
 
     #[test]

@@ -21,7 +21,7 @@ use crate::error::{Error, Location, Result};
 /// Most unknown words memoized per thread before the memo is cleared.
 const OOV_MEMO_MAX: usize = 200_000;
 /// Slots (log2) of the per-thread cache in front of the table.
-const HOT_BITS: u32 = 14;
+const HOT_BITS: u32 = 12;
 
 /// The committed table (see `models/README.md`).
 const TABLE: &str = include_str!("../../models/cmudict_syllables.tsv");
@@ -42,11 +42,30 @@ struct Dict {
 }
 
 impl Dict {
+    /// The bytes of a word of at most 16 bytes as a little-endian integer.
     #[inline]
     fn pack(w: &[u8]) -> u128 {
-        let mut k = [0u8; 16];
-        k[..w.len()].copy_from_slice(w);
-        u128::from_le_bytes(k)
+        Self::pack_prefix(w, w.len())
+    }
+
+    /// The first `len` (≤ 16) bytes of `buf` packed as [`Dict::pack`]
+    /// does: one unaligned load when `buf` holds 16 bytes or more (no
+    /// byte-wise stack copy, which stalls store-to-load forwarding).
+    #[inline]
+    fn pack_prefix(buf: &[u8], len: usize) -> u128 {
+        debug_assert!(len <= 16 && len <= buf.len());
+        if let Some(w) = buf.first_chunk::<16>() {
+            let k = u128::from_le_bytes(*w);
+            return if len == 16 {
+                k
+            } else {
+                k & ((1u128 << (8 * len)) - 1)
+            };
+        }
+        buf[..len]
+            .iter()
+            .rev()
+            .fold(0u128, |k, &c| (k << 8) | c as u128)
     }
 
     fn insert(&mut self, w: &'static str, n: u8) {
@@ -121,17 +140,20 @@ impl Counter<'_> {
         self.cached(key, || self.syl.count(lower))
     }
 
-    /// Syllables of a word of 1–16 ASCII letters in any case (lowercased
-    /// here), as [`Syllables::count`] of its lowercase form.
+    /// Syllables of the word in the first `len` (1–16) bytes of `buf`, all
+    /// ASCII letters in any case (lowercased here), as [`Syllables::count`]
+    /// of its lowercase form. `buf` may run on past the word (the rest of
+    /// the text), which makes the lookup one load.
     #[inline]
-    pub fn count_ascii_letters(&mut self, w: &[u8]) -> u32 {
-        debug_assert!((1..=16).contains(&w.len()) && w.iter().all(u8::is_ascii_alphabetic));
+    pub fn count_ascii_letters(&mut self, buf: &[u8], len: usize) -> u32 {
+        debug_assert!((1..=16).contains(&len) && buf[..len].iter().all(u8::is_ascii_alphabetic));
         // ASCII letters lowercase by setting bit 5 of every byte
-        let key = Dict::pack(w) | (u128::from_le_bytes([0x20; 16]) >> (8 * (16 - w.len())));
+        let key =
+            Dict::pack_prefix(buf, len) | (u128::from_le_bytes([0x20; 16]) >> (8 * (16 - len)));
         let syl = self.syl;
         self.cached(key, || {
             let bytes = key.to_le_bytes();
-            syl.count(std::str::from_utf8(&bytes[..w.len()]).expect("ASCII letters"))
+            syl.count(std::str::from_utf8(&bytes[..len]).expect("ASCII letters"))
         })
     }
 
@@ -326,7 +348,10 @@ mod tests {
                     "aBcDeFgHiJkLmNoP",
                 ] {
                     let want = s.count(&w.to_lowercase());
-                    assert_eq!(c.count_ascii_letters(w.as_bytes()), want, "{w}");
+                    assert_eq!(c.count_ascii_letters(w.as_bytes(), w.len()), want, "{w}");
+                    // the word at the start of a longer buffer
+                    let long = format!("{w} and more text after it");
+                    assert_eq!(c.count_ascii_letters(long.as_bytes(), w.len()), want, "{w}");
                 }
             }
         });

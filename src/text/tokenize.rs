@@ -12,7 +12,7 @@
 
 use unicode_segmentation::UnicodeSegmentation;
 
-use crate::doc::{Gap, Token, TokenKind};
+use crate::doc::{Chunk, Gap, Token, TokenKind};
 use crate::text::chars::{is_ascii_space_byte, is_pictograph, is_punct_char, is_space};
 
 /// Abbreviations that keep their trailing period (lowercase, without it).
@@ -36,74 +36,114 @@ pub fn tokenize(text: &str) -> Vec<Token> {
 
 /// [`tokenize`] into a reused buffer (cleared first).
 pub fn tokenize_into(text: &str, out: &mut Vec<Token>) {
+    let mut chunks = Vec::new();
+    chunks_into(text, &mut chunks);
+    tokenize_chunks_into(text, &chunks, out);
+}
+
+/// The whitespace-delimited chunks of `text` (Python's `str.isspace`
+/// whitespace), with their byte classes and the gap after each (cleared
+/// first).
+pub fn chunks_into(text: &str, out: &mut Vec<Chunk>) {
     out.clear();
     let b = text.as_bytes();
+    let n = text.len();
     let mut pos = 0usize;
-    let bytes_len = text.len();
-    while pos < bytes_len {
-        // skip whitespace, recording the gap on the previous token
-        let ws_start = pos;
-        let mut newlines = 0;
-        while pos < bytes_len {
-            let c = b[pos];
-            if c < 0x80 {
-                if !is_ascii_space_byte(c) {
-                    break;
-                }
-                newlines += (c == b'\n') as u32;
-                pos += 1;
-            } else {
-                let c = text[pos..].chars().next().expect("char boundary");
-                if !is_space(c) {
-                    break;
-                }
-                newlines += matches!(c, '\u{2028}' | '\u{2029}' | '\u{85}') as u32;
-                pos += c.len_utf8();
-            }
-        }
-        if pos > ws_start {
-            if let Some(last) = out.last_mut() {
-                last.gap = match newlines {
-                    0 => Gap::Space,
-                    1 => Gap::Newline,
-                    _ => Gap::Paragraph,
-                };
-            }
-        }
-        if pos >= bytes_len {
-            break;
-        }
-        let chunk_start = pos;
-        // ASCII letters and digits only so far, and any letter among them
-        let (mut alnum, mut alpha) = (true, false);
-        while pos < bytes_len {
+    // leading whitespace
+    pos += space_run(text, pos).0;
+    while pos < n {
+        let start = pos;
+        let (mut ascii, mut alnum, mut any_alpha, mut alpha, mut alpha_but_last) =
+            (true, true, false, true, true);
+        while pos < n {
             let c = b[pos];
             if c < 0x80 {
                 if is_ascii_space_byte(c) {
                     break;
                 }
-                alnum &= c.is_ascii_alphanumeric();
-                alpha |= c.is_ascii_alphabetic();
+                alpha_but_last = alpha;
+                let letter = c.is_ascii_alphabetic();
+                alpha &= letter;
+                any_alpha |= letter;
+                alnum &= letter || c.is_ascii_digit();
                 pos += 1;
             } else {
                 let c = text[pos..].chars().next().expect("char boundary");
                 if is_space(c) {
                     break;
                 }
-                alnum = false;
+                (ascii, alnum, alpha, alpha_but_last) = (false, false, false, false);
                 pos += c.len_utf8();
             }
         }
-        if alnum {
+        let end = pos;
+        let (len, newlines) = space_run(text, pos);
+        pos += len;
+        let gap = match (len, newlines) {
+            (0, _) => Gap::None,
+            (_, 0) => Gap::Space,
+            (_, 1) => Gap::Newline,
+            _ => Gap::Paragraph,
+        };
+        let flags = ascii as u8 * Chunk::ASCII
+            | alnum as u8 * Chunk::ALNUM
+            | any_alpha as u8 * Chunk::ANY_ALPHA
+            | alpha as u8 * Chunk::ALPHA
+            | alpha_but_last as u8 * Chunk::ALPHA_BUT_LAST;
+        out.push(Chunk {
+            start: start as u32,
+            end: end as u32,
+            flags,
+            gap,
+        });
+    }
+}
+
+/// The whitespace run at `pos`: its length in bytes and its line breaks.
+#[inline]
+fn space_run(text: &str, mut pos: usize) -> (usize, u32) {
+    let (b, start) = (text.as_bytes(), pos);
+    let mut newlines = 0;
+    while pos < b.len() {
+        let c = b[pos];
+        if c < 0x80 {
+            if !is_ascii_space_byte(c) {
+                break;
+            }
+            newlines += (c == b'\n') as u32;
+            pos += 1;
+        } else {
+            let c = text[pos..].chars().next().expect("char boundary");
+            if !is_space(c) {
+                break;
+            }
+            newlines += matches!(c, '\u{2028}' | '\u{2029}' | '\u{85}') as u32;
+            pos += c.len_utf8();
+        }
+    }
+    (pos - start, newlines)
+}
+
+/// Tokens of `text` from its [`chunks_into`] chunks (cleared first).
+pub fn tokenize_chunks_into(text: &str, chunks: &[Chunk], out: &mut Vec<Token>) {
+    out.clear();
+    for c in chunks {
+        let (start, end) = (c.start as usize, c.end as usize);
+        if c.is(Chunk::ALNUM) {
             // fast path: a plain ASCII word or number is one token
-            let kind = if alpha {
+            let kind = if c.is(Chunk::ANY_ALPHA) {
                 TokenKind::Word
             } else {
                 TokenKind::Number
             };
-            push(out, chunk_start, pos, kind);
+            push(out, start, end, kind);
         } else {
-            tokenize_chunk(text, chunk_start, pos, out);
+            tokenize_chunk(text, start, end, out);
+        }
+        if c.gap != Gap::None {
+            if let Some(last) = out.last_mut() {
+                last.gap = c.gap;
+            }
         }
     }
 }
@@ -167,18 +207,9 @@ fn is_email(chunk: &str) -> bool {
             .all(|c| c.is_alphanumeric() || ".-".contains(c))
 }
 
+/// Tokens of one chunk that is not plain ASCII letters and digits.
 fn tokenize_chunk(text: &str, start: usize, end: usize, out: &mut Vec<Token>) {
     let chunk = &text[start..end];
-    // fast path: a plain ASCII word or number is one token
-    if chunk.bytes().all(|b| b.is_ascii_alphanumeric()) {
-        let kind = if chunk.bytes().any(|b| b.is_ascii_alphabetic()) {
-            TokenKind::Word
-        } else {
-            TokenKind::Number
-        };
-        push(out, start, end, kind);
-        return;
-    }
     // fast path: an ASCII word and one trailing mark ("block," "it.")
     let b = chunk.as_bytes();
     if b.len() > 1

@@ -85,11 +85,12 @@ pub fn chunks_into(text: &str, out: &mut Vec<Chunk>) {
             (_, 1) => Gap::Newline,
             _ => Gap::Paragraph,
         };
-        let flags = ascii as u8 * Chunk::ASCII
-            | alnum as u8 * Chunk::ALNUM
-            | any_alpha as u8 * Chunk::ANY_ALPHA
-            | alpha as u8 * Chunk::ALPHA
-            | alpha_but_last as u8 * Chunk::ALPHA_BUT_LAST;
+        let flag = |on: bool, f: u8| if on { f } else { 0 };
+        let flags = flag(ascii, Chunk::ASCII)
+            | flag(alnum, Chunk::ALNUM)
+            | flag(any_alpha, Chunk::ANY_ALPHA)
+            | flag(alpha, Chunk::ALPHA)
+            | flag(alpha_but_last, Chunk::ALPHA_BUT_LAST);
         out.push(Chunk {
             start: start as u32,
             end: end as u32,

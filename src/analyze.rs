@@ -59,6 +59,28 @@ const CHUNK_BYTES: usize = 64 << 10;
 /// Chunks being analysed or queued at once while the reader goes on.
 const MAX_IN_FLIGHT: usize = 8;
 
+/// Items for one task, in one buffer: a chunk is one allocation, not one
+/// per item (items would be allocated by the reader's thread and freed by
+/// a worker's, which glibc's allocator handles slowly).
+#[derive(Default)]
+struct TextChunk {
+    buf: String,
+    /// End offset of each item in `buf`.
+    ends: Vec<usize>,
+}
+
+impl TextChunk {
+    fn push(&mut self, text: &str) {
+        self.buf.push_str(text);
+        self.ends.push(self.buf.len());
+    }
+
+    fn texts(&self) -> impl Iterator<Item = &str> {
+        let starts = std::iter::once(0).chain(self.ends.iter().copied());
+        starts.zip(&self.ends).map(|(s, &e)| &self.buf[s..e])
+    }
+}
+
 /// The result of analysing one corpus.
 #[derive(Debug, Clone, Serialize)]
 pub struct CorpusResult {
@@ -137,8 +159,7 @@ pub fn analyze_spec(
     let (tx, rx) = std::sync::mpsc::channel::<()>();
     let mut in_flight = 0usize;
     let mut items = 0u64;
-    let mut chunk: Vec<String> = Vec::with_capacity(CHUNK_ITEMS);
-    let mut chunk_bytes = 0usize;
+    let mut chunk = TextChunk::default();
     let collect = |in_flight: &mut usize, limit: usize| {
         while *in_flight > limit {
             rx.recv().expect("analysis workers signal once per chunk");
@@ -146,9 +167,9 @@ pub fn analyze_spec(
             pb.set_position(counter.load(Ordering::Relaxed));
         }
     };
-    let submit = |chunk: &mut Vec<String>, in_flight: &mut usize, items: &mut u64| {
-        let work = std::mem::replace(chunk, Vec::with_capacity(CHUNK_ITEMS));
-        *items += work.len() as u64;
+    let submit = |chunk: &mut TextChunk, in_flight: &mut usize, items: &mut u64| {
+        let work = std::mem::take(chunk);
+        *items += work.ends.len() as u64;
         let (tx, pool) = (tx.clone(), pool.clone());
         rayon::spawn(move || {
             let mut acc = pool
@@ -157,8 +178,8 @@ pub fn analyze_spec(
                 .unwrap_or_default()
                 .unwrap_or_default();
             let mut doc = Doc::default();
-            for text in work {
-                doc.reset(text);
+            for text in work.texts() {
+                doc.reset_from(text);
                 if let Some(p) = cx.pipeline {
                     p.annotate(&mut doc);
                 }
@@ -175,16 +196,14 @@ pub fn analyze_spec(
     };
     let report: ReadReport =
         corpus::read_spec(spec, opts, Some(counter.clone()), &mut |item: Item| {
-            chunk_bytes += item.text.len();
             chunk.push(item.text);
-            if chunk.len() >= CHUNK_ITEMS || chunk_bytes >= CHUNK_BYTES {
+            if chunk.ends.len() >= CHUNK_ITEMS || chunk.buf.len() >= CHUNK_BYTES {
                 submit(&mut chunk, &mut in_flight, &mut items);
-                chunk_bytes = 0;
             }
             Ok(())
         })
         .inspect_err(|_| collect(&mut in_flight, 0))?;
-    if !chunk.is_empty() {
+    if !chunk.ends.is_empty() {
         submit(&mut chunk, &mut in_flight, &mut items);
     }
     collect(&mut in_flight, 0);

@@ -138,6 +138,18 @@ impl Doc {
     /// Refill this document with a new text, reusing its buffers.
     pub fn reset(&mut self, text: String) {
         self.text = text;
+        self.retokenize();
+    }
+
+    /// Refill this document with a copy of `text`, reusing every buffer
+    /// (the text's included).
+    pub fn reset_from(&mut self, text: &str) {
+        self.text.clear();
+        self.text.push_str(text);
+        self.retokenize();
+    }
+
+    fn retokenize(&mut self) {
         tokenize::chunks_into(&self.text, &mut self.chunks);
         tokenize::tokenize_chunks_into(&self.text, &self.chunks, &mut self.tokens);
         sentences::split_into(&self.text, &self.tokens, &mut self.sents);

@@ -28,11 +28,12 @@ use std::sync::Arc;
 
 use crate::error::{Error, Location, Result};
 
-/// One text item of a corpus.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Item {
+/// One text item of a corpus, lent to the sink (which copies what it
+/// keeps, so readers allocate nothing per item).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Item<'a> {
     /// The text, trimmed, never empty.
-    pub text: String,
+    pub text: &'a str,
 }
 
 /// File formats corplex reads.
@@ -226,7 +227,7 @@ impl ReadReport {
 }
 
 /// The sink that readers push items to.
-pub type Sink<'a> = dyn FnMut(Item) -> Result<()> + 'a;
+pub type Sink<'a> = dyn FnMut(Item<'_>) -> Result<()> + 'a;
 
 /// A byte counter shared with a progress bar.
 pub type BytesRead = Arc<AtomicU64>;
@@ -452,9 +453,7 @@ pub fn clean(text: &str) -> Option<&str> {
 pub fn emit(sink: &mut Sink<'_>, report: &mut ReadReport, text: &str) -> Result<()> {
     if let Some(t) = clean(text) {
         report.items += 1;
-        sink(Item {
-            text: t.to_string(),
-        })?;
+        sink(Item { text: t })?;
     }
     Ok(())
 }

@@ -79,7 +79,7 @@ struct Items {
 fn collect_items(spec: &CorpusSpec, cx: &Context) -> Result<(Items, Summary)> {
     let mut texts = Vec::new();
     corpus::read_spec(spec, &ReadOptions::default(), None, &mut |it: Item| {
-        texts.push(it.text);
+        texts.push(it.text.to_string());
         Ok(())
     })?;
     if texts.is_empty() {

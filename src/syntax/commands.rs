@@ -377,7 +377,7 @@ fn parse(args: &ParseArgs) -> Result<()> {
         for s in &args.specs {
             let spec: CorpusSpec = s.parse()?;
             corpus::read_spec(&spec, &Default::default(), None, &mut |it: Item| {
-                texts.push(it.text);
+                texts.push(it.text.to_string());
                 Ok(())
             })?;
         }

@@ -16,7 +16,7 @@ pub fn is_space(c: char) -> bool {
 /// [`is_space`] for an ASCII byte (`\t \n \x0b \x0c \r`, U+001C..U+001F,
 /// space); false for every byte ≥ 0x80.
 #[inline]
-pub fn is_ascii_space_byte(b: u8) -> bool {
+pub const fn is_ascii_space_byte(b: u8) -> bool {
     matches!(b, b'\t'..=b'\r' | 0x1c..=0x1f | b' ')
 }
 

@@ -21,7 +21,7 @@ use crate::error::{Error, Location, Result};
 /// Most unknown words memoized per thread before the memo is cleared.
 const OOV_MEMO_MAX: usize = 200_000;
 /// Slots (log2) of the per-thread cache in front of the table.
-const HOT_BITS: u32 = 12;
+const HOT_BITS: u32 = 14;
 
 /// The committed table (see `models/README.md`).
 const TABLE: &str = include_str!("../../models/cmudict_syllables.tsv");

@@ -53,29 +53,34 @@ pub fn chunks_into(text: &str, out: &mut Vec<Chunk>) {
     pos += space_run(text, pos).0;
     while pos < n {
         let start = pos;
-        let (mut ascii, mut alnum, mut any_alpha, mut alpha, mut alpha_but_last) =
-            (true, true, false, true, true);
+        // AND and OR of the byte classes, and the AND before the last byte
+        let (mut all, mut any, mut all_before) = (C_ALPHA | C_ALNUM, 0u8, C_ALPHA | C_ALNUM);
         while pos < n {
-            let c = b[pos];
-            if c < 0x80 {
-                if is_ascii_space_byte(c) {
-                    break;
-                }
-                alpha_but_last = alpha;
-                let letter = c.is_ascii_alphabetic();
-                alpha &= letter;
-                any_alpha |= letter;
-                alnum &= letter || c.is_ascii_digit();
-                pos += 1;
-            } else {
+            let cl = BYTE_CLASS[b[pos] as usize];
+            if cl & C_SPACE != 0 {
+                break;
+            }
+            if cl & C_HIGH != 0 {
                 let c = text[pos..].chars().next().expect("char boundary");
                 if is_space(c) {
                     break;
                 }
-                (ascii, alnum, alpha, alpha_but_last) = (false, false, false, false);
+                (all, all_before, any) = (0, 0, any | C_HIGH);
                 pos += c.len_utf8();
+                continue;
             }
+            all_before = all;
+            all &= cl;
+            any |= cl;
+            pos += 1;
         }
+        let (ascii, alnum, any_alpha, alpha, alpha_but_last) = (
+            any & C_HIGH == 0,
+            all & C_ALNUM != 0,
+            any & C_ALPHA != 0,
+            all & C_ALPHA != 0,
+            all_before & C_ALPHA != 0,
+        );
         let end = pos;
         let (len, newlines) = space_run(text, pos);
         pos += len;
@@ -99,6 +104,33 @@ pub fn chunks_into(text: &str, out: &mut Vec<Chunk>) {
         });
     }
 }
+
+/// Byte classes for the chunk scan: ASCII whitespace, ASCII letter, ASCII
+/// letter or digit, byte ≥ 0x80 (part of a multi-byte character).
+const C_SPACE: u8 = 1;
+const C_ALPHA: u8 = 2;
+const C_ALNUM: u8 = 4;
+const C_HIGH: u8 = 8;
+static BYTE_CLASS: [u8; 256] = {
+    let mut t = [0u8; 256];
+    let mut i = 0;
+    while i < 256 {
+        let b = i as u8;
+        t[i] = if b >= 0x80 {
+            C_HIGH
+        } else if is_ascii_space_byte(b) {
+            C_SPACE
+        } else if b.is_ascii_alphabetic() {
+            C_ALPHA | C_ALNUM
+        } else if b.is_ascii_digit() {
+            C_ALNUM
+        } else {
+            0
+        };
+        i += 1;
+    }
+    t
+};
 
 /// The whitespace run at `pos`: its length in bytes and its line breaks.
 #[inline]

@@ -17,7 +17,7 @@ use crate::lm::cerr;
 use crate::lm::data::{Batch, Example};
 use crate::lm::gpt2::{Config, Gpt2};
 use crate::lm::sample::generate_ids;
-use crate::lm::train::{batch_loss, clip_grads, AdamW, TrainConfig};
+use crate::lm::train::{batch_loss, clip_scale, AdamW, TrainConfig};
 use crate::lm::Sampling;
 
 /// One measured shape.
@@ -74,12 +74,12 @@ pub fn time_train(cfg: &Config, batch: usize, seq: usize, steps: usize) -> Resul
     let mut step = || -> Result<()> {
         let loss = batch_loss(&model, &b, &dev).map_err(cerr)?;
         let g = loss.backward().map_err(cerr)?;
-        let mut grads: HashMap<String, Tensor> = params
+        let grads: HashMap<String, Tensor> = params
             .iter()
             .filter_map(|(n, p)| g.get(p.as_tensor()).map(|t| (n.clone(), t.detach())))
             .collect();
-        clip_grads(&mut grads, 1.0).map_err(cerr)?;
-        opt.step(&params, &grads, 5e-4).map_err(cerr)
+        let (_, scale) = clip_scale(&grads, 1.0).map_err(cerr)?;
+        opt.step_scaled(&params, &grads, 5e-4, scale).map_err(cerr)
     };
     step()?;
     let t0 = Instant::now();

@@ -710,3 +710,443 @@ mod ce_tests {
         assert!(d < 1e-6, "{d}");
     }
 }
+
+/// Rows at most this many take the decoding kernels ([`linear_small`],
+/// [`matmul_nt_small`]); more go to candle's matmul.
+pub const SMALL_ROWS: usize = 4;
+
+/// Output columns per task of the decoding head.
+const COL_BLOCK: usize = 256;
+/// Weight rows per task of [`linear_small`].
+const ROW_BLOCK: usize = 128;
+
+/// `y = x·W + b` for a few rows: `x` `[m, k]` (m ≤ [`SMALL_ROWS`]), `W`
+/// `[k, n]` row-major, `b` `[n]`. Decoding multiplies one position by every
+/// weight matrix; gemm's one-row path runs on one thread, and this one
+/// splits the weight's rows over the pool, each block streamed once. Every output is summed in the same order whatever the thread
+/// count, so results are deterministic. Differentiable (the backward is
+/// the usual two matmuls).
+pub fn linear_small(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearSmall)
+}
+
+struct LinearSmall;
+
+impl candle_core::CustomOp3 for LinearSmall {
+    fn name(&self) -> &'static str {
+        "corplex-linear-small"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous::<f32>(s1, l1, "linear")?;
+        let w = contiguous::<f32>(s2, l2, "linear")?;
+        let b = contiguous::<f32>(s3, l3, "linear")?;
+        let (m, k) = l1.shape().dims2()?;
+        let (k2, n) = l2.shape().dims2()?;
+        if k != k2 || b.len() != n || m > SMALL_ROWS {
+            candle_core::bail!("corplex linear: [{m}, {k}]·[{k2}, {n}] + [{}]", b.len())
+        }
+        // Each task takes a fixed block of W's rows (contiguous memory,
+        // streamed once) and returns its partial y; the partials are added
+        // in block order, so the sums do not depend on the thread count.
+        let partials: Vec<Vec<f32>> = (0..k.div_ceil(ROW_BLOCK))
+            .into_par_iter()
+            .map(|blk| {
+                let (i0, i1) = (blk * ROW_BLOCK, ((blk + 1) * ROW_BLOCK).min(k));
+                let mut acc = vec![0f32; m * n];
+                // compiled for the widest vector unit the CPU has (the sums
+                // are the same: each output lane adds in row order)
+                pulp::Arch::new().dispatch(|| {
+                    // four weight rows per pass (four read streams, one
+                    // store of the sums); the additions stay in row order
+                    let mut i = i0;
+                    while i + 4 <= i1 {
+                        let row = |d: usize| &w[(i + d) * n..(i + d + 1) * n];
+                        let (w0, w1, w2, w3) = (row(0), row(1), row(2), row(3));
+                        for r in 0..m {
+                            let a = &x[r * k + i..r * k + i + 4];
+                            let o = &mut acc[r * n..(r + 1) * n];
+                            let (w0, w1, w2, w3) = (
+                                &w0[..o.len()],
+                                &w1[..o.len()],
+                                &w2[..o.len()],
+                                &w3[..o.len()],
+                            );
+                            for j in 0..o.len() {
+                                o[j] = o[j]
+                                    + a[0] * w0[j]
+                                    + a[1] * w1[j]
+                                    + a[2] * w2[j]
+                                    + a[3] * w3[j];
+                            }
+                        }
+                        i += 4;
+                    }
+                    for i in i..i1 {
+                        let wr = &w[i * n..(i + 1) * n];
+                        for r in 0..m {
+                            let a = x[r * k + i];
+                            for (o, &wv) in acc[r * n..(r + 1) * n].iter_mut().zip(wr) {
+                                *o += a * wv;
+                            }
+                        }
+                    }
+                });
+                acc
+            })
+            .collect();
+        let mut y: Vec<f32> = (0..m).flat_map(|_| b.iter().copied()).collect();
+        for p in &partials {
+            for (o, &v) in y.iter_mut().zip(p) {
+                *o += v;
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((m, n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let dx = grad.matmul(&w.t()?)?;
+        let dw = x.t()?.matmul(grad)?;
+        let db = grad.sum(0)?;
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+/// `x·Wᵀ` for a few rows: `x` `[m, k]` (m ≤ [`SMALL_ROWS`]), `W` `[n, k]`
+/// row-major (the tied LM head: one dot product per vocabulary row), the
+/// rows split over the pool. Deterministic and differentiable like
+/// [`linear_small`].
+pub fn matmul_nt_small(x: &Tensor, w: &Tensor) -> candle_core::Result<Tensor> {
+    x.contiguous()?.apply_op2(&w.contiguous()?, MatmulNtSmall)
+}
+
+struct MatmulNtSmall;
+
+/// Dot product in 16 lanes (vectorizes without reassociating floats
+/// differently from run to run).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 16];
+    let (ac, bc) = (a.chunks_exact(16), b.chunks_exact(16));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for l in 0..16 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ar.iter().zip(br) {
+        s += x * y;
+    }
+    s
+}
+
+impl candle_core::CustomOp2 for MatmulNtSmall {
+    fn name(&self) -> &'static str {
+        "corplex-matmul-nt-small"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous::<f32>(s1, l1, "head")?;
+        let w = contiguous::<f32>(s2, l2, "head")?;
+        let (m, k) = l1.shape().dims2()?;
+        let (n, k2) = l2.shape().dims2()?;
+        if k != k2 || m > SMALL_ROWS {
+            candle_core::bail!("corplex head: [{m}, {k}]·[{n}, {k2}]ᵀ")
+        }
+        // column-major result, transposed at the end: task per row block
+        let mut yt = vec![0f32; n * m];
+        yt.par_chunks_mut(COL_BLOCK * m)
+            .zip(w.par_chunks(COL_BLOCK * k))
+            .for_each(|(out, rows)| {
+                pulp::Arch::new().dispatch(|| {
+                    for (o, wr) in out.chunks_mut(m).zip(rows.chunks(k)) {
+                        for (r, o) in o.iter_mut().enumerate() {
+                            *o = dot(&x[r * k..(r + 1) * k], wr);
+                        }
+                    }
+                })
+            });
+        let mut y = vec![0f32; m * n];
+        for j in 0..n {
+            for r in 0..m {
+                y[r * n + j] = yt[j * m + r];
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((m, n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        Ok((Some(grad.matmul(w)?), Some(grad.t()?.matmul(x)?)))
+    }
+}
+
+#[cfg(test)]
+mod small_tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn rand(shape: (usize, usize), seed: u64) -> Tensor {
+        let n = shape.0 * shape.1;
+        let v: Vec<f32> = (0..n)
+            .map(|i| (((i as u64 * 2654435761 + seed * 97) % 1000) as f32 / 500.0) - 1.0)
+            .collect();
+        Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
+    }
+
+    #[test]
+    fn small_kernels_match_matmul() {
+        for m in 1..=SMALL_ROWS {
+            let (x, w, b) = (rand((m, 70), 1), rand((70, 600), 2), rand((1, 600), 3));
+            let want = x.matmul(&w).unwrap().broadcast_add(&b).unwrap();
+            let got = linear_small(&x, &w, &b.flatten_all().unwrap()).unwrap();
+            assert!(max_abs_diff(&want, &got).unwrap() < 1e-4);
+            let wt = rand((530, 70), 4);
+            let want = x.matmul(&wt.t().unwrap()).unwrap();
+            let got = matmul_nt_small(&x, &wt).unwrap();
+            assert!(max_abs_diff(&want, &got).unwrap() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn linear_small_backward_matches() {
+        let x = Var::from_tensor(&rand((2, 9), 5)).unwrap();
+        let w = Var::from_tensor(&rand((9, 300), 6)).unwrap();
+        let b = Var::from_tensor(&rand((1, 300), 7).flatten_all().unwrap()).unwrap();
+        let wt = Var::from_tensor(&rand((300, 9), 8)).unwrap();
+        let h = matmul_nt_small(x.as_tensor(), wt.as_tensor()).unwrap();
+        let hc = x.as_tensor().matmul(&wt.as_tensor().t().unwrap()).unwrap();
+        let (gh, ghc) = (
+            h.sqr().unwrap().sum_all().unwrap().backward().unwrap(),
+            hc.sqr().unwrap().sum_all().unwrap().backward().unwrap(),
+        );
+        for v in [&x, &wt] {
+            let d = max_abs_diff(
+                gh.get(v.as_tensor()).unwrap(),
+                ghc.get(v.as_tensor()).unwrap(),
+            );
+            assert!(d.unwrap() < 1e-3);
+        }
+        let a = linear_small(x.as_tensor(), w.as_tensor(), b.as_tensor()).unwrap();
+        let c = x
+            .as_tensor()
+            .matmul(w.as_tensor())
+            .unwrap()
+            .broadcast_add(b.as_tensor())
+            .unwrap();
+        let (ga, gc) = (
+            a.sqr().unwrap().sum_all().unwrap().backward().unwrap(),
+            c.sqr().unwrap().sum_all().unwrap().backward().unwrap(),
+        );
+        for v in [&x, &w, &b] {
+            let d = max_abs_diff(
+                ga.get(v.as_tensor()).unwrap(),
+                gc.get(v.as_tensor()).unwrap(),
+            );
+            assert!(d.unwrap() < 1e-3);
+        }
+    }
+}
+
+/// AdamW's hyperparameters for one step of one tensor (PyTorch's
+/// `torch.optim.AdamW` arithmetic).
+#[derive(Debug, Clone, Copy)]
+pub struct AdamHyper {
+    /// First-moment decay.
+    pub beta1: f64,
+    /// Second-moment decay.
+    pub beta2: f64,
+    /// Denominator epsilon.
+    pub eps: f64,
+    /// Learning rate.
+    pub lr: f64,
+    /// Decoupled weight decay of this tensor (0 for biases and norms).
+    pub decay: f64,
+    /// `1 − β₁ᵗ`.
+    pub bc1: f64,
+    /// `1 − β₂ᵗ`.
+    pub bc2: f64,
+    /// Factor applied to the gradient first (clipping).
+    pub grad_scale: f64,
+}
+
+/// Elements per task of the element-wise kernels.
+const ELEM_BLOCK: usize = 1 << 14;
+
+/// One AdamW step of `p` in place, its moments `m` and `v` updated in place
+/// too, from gradient `g` (CPU, f32, all the same shape). Two passes over
+/// memory (moments, then parameter) instead of a dozen temporary tensors
+/// of the parameter's size. Element-wise, so deterministic.
+pub fn adamw_update(
+    p: &Tensor,
+    m: &Tensor,
+    v: &Tensor,
+    g: &Tensor,
+    h: &AdamHyper,
+) -> candle_core::Result<()> {
+    let g = g.contiguous()?;
+    m.inplace_op2(
+        &g,
+        &AdamMoment {
+            h: *h,
+            second: false,
+        },
+    )?;
+    v.inplace_op2(
+        &g,
+        &AdamMoment {
+            h: *h,
+            second: true,
+        },
+    )?;
+    p.inplace_op3(m, v, &AdamParam(*h))
+}
+
+fn contiguous_mut<'a>(
+    s: &'a mut CpuStorage,
+    l: &Layout,
+    what: &str,
+) -> candle_core::Result<&'a mut [f32]> {
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("corplex {what}: tensor must be contiguous")
+    };
+    match s {
+        CpuStorage::F32(v) => Ok(&mut v[a..b]),
+        _ => candle_core::bail!("corplex {what}: f32 only"),
+    }
+}
+
+/// `m ← β₁m + (1−β₁)·s·g` (the first moment) or, with `second`,
+/// `v ← β₂v + (1−β₂)·(s·g)²`, in place.
+struct AdamMoment {
+    h: AdamHyper,
+    second: bool,
+}
+
+impl candle_core::InplaceOp2 for AdamMoment {
+    fn name(&self) -> &'static str {
+        "corplex-adam-moment"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<()> {
+        let mv = contiguous_mut(s1, l1, "adam")?;
+        let g = contiguous::<f32>(s2, l2, "adam")?;
+        if g.len() != mv.len() {
+            candle_core::bail!("corplex adam: shapes differ")
+        }
+        let beta = if self.second {
+            self.h.beta2
+        } else {
+            self.h.beta1
+        };
+        let (keep, take, s) = (beta as f32, (1.0 - beta) as f32, self.h.grad_scale as f32);
+        let second = self.second;
+        mv.par_chunks_mut(ELEM_BLOCK)
+            .zip(g.par_chunks(ELEM_BLOCK))
+            .for_each(|(mv, g)| {
+                for (x, &g) in mv.iter_mut().zip(g) {
+                    let g = g * s;
+                    *x = *x * keep + if second { g * g * take } else { g * take };
+                }
+            });
+        Ok(())
+    }
+}
+
+impl candle_core::InplaceOp3 for AdamParam {
+    fn name(&self) -> &'static str {
+        "corplex-adam-param"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<()> {
+        let h = &self.0;
+        let p = contiguous_mut(s1, l1, "adam")?;
+        let m = contiguous::<f32>(s2, l2, "adam")?;
+        let v = contiguous::<f32>(s3, l3, "adam")?;
+        if m.len() != p.len() || v.len() != p.len() {
+            candle_core::bail!("corplex adam: shapes differ")
+        }
+        let keep = (1.0 - h.lr * h.decay) as f32;
+        let inv_sqrt_bc2 = (1.0 / h.bc2.sqrt()) as f32;
+        let eps = h.eps as f32;
+        let step = (h.lr / h.bc1) as f32;
+        p.par_chunks_mut(ELEM_BLOCK)
+            .zip(m.par_chunks(ELEM_BLOCK).zip(v.par_chunks(ELEM_BLOCK)))
+            .for_each(|(p, (m, v))| {
+                for ((p, &m), &v) in p.iter_mut().zip(m).zip(v) {
+                    let denom = v.sqrt() * inv_sqrt_bc2 + eps;
+                    *p = *p * keep - (m / denom) * step;
+                }
+            });
+        Ok(())
+    }
+}
+
+/// The parameter update from the new moments.
+struct AdamParam(AdamHyper);
+
+/// Sum of the squares of a tensor's elements, in f64 (gradient norms):
+/// one read on CPU, summed in fixed blocks so the result does not depend
+/// on the thread count.
+pub fn sum_squares(t: &Tensor) -> candle_core::Result<f64> {
+    if !t.device().is_cpu() || t.dtype() != candle_core::DType::F32 {
+        return t
+            .sqr()?
+            .sum_all()?
+            .to_dtype(candle_core::DType::F64)?
+            .to_scalar::<f64>();
+    }
+    let t = t.contiguous()?;
+    let (s, l) = t.storage_and_layout();
+    let candle_core::Storage::Cpu(cs) = &*s else {
+        candle_core::bail!("corplex sum of squares: not on the CPU")
+    };
+    let x = contiguous::<f32>(cs, l, "sum of squares")?;
+    let parts: Vec<f64> = x
+        .par_chunks(ELEM_BLOCK)
+        .map(|c| c.iter().map(|&a| (a as f64) * (a as f64)).sum::<f64>())
+        .collect();
+    Ok(parts.iter().sum())
+}

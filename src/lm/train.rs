@@ -14,7 +14,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{Device, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
 use crate::cost::Dataset;
@@ -159,20 +159,48 @@ impl AdamW {
         grads: &HashMap<String, Tensor>,
         lr: f64,
     ) -> candle_core::Result<()> {
+        self.step_scaled(params, grads, lr, 1.0)
+    }
+
+    /// [`AdamW::step`] with every gradient multiplied by `grad_scale` first
+    /// (gradient clipping, see [`clip_scale`]). On CPU the moments and the
+    /// parameters are updated in place, in two passes over memory
+    /// ([`crate::lm::ops::adamw_update`]); elsewhere with tensor ops.
+    pub fn step_scaled(
+        &mut self,
+        params: &[(String, Var)],
+        grads: &HashMap<String, Tensor>,
+        lr: f64,
+        grad_scale: f64,
+    ) -> candle_core::Result<()> {
         self.t += 1;
         let bc1 = 1.0 - self.beta1.powi(self.t as i32);
         let bc2 = 1.0 - self.beta2.powi(self.t as i32);
         for (n, p) in params {
             let Some(g) = grads.get(n) else { continue };
-            let g = g.detach();
-            let g = &g;
-            let m = ((&self.m[n] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
-            let v = ((&self.v[n] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
             let decay = if p.rank() >= 2 {
                 self.weight_decay
             } else {
                 0.0
             };
+            if p.device().is_cpu() {
+                let h = crate::lm::ops::AdamHyper {
+                    beta1: self.beta1,
+                    beta2: self.beta2,
+                    eps: self.eps,
+                    lr,
+                    decay,
+                    bc1,
+                    bc2,
+                    grad_scale,
+                };
+                crate::lm::ops::adamw_update(p.as_tensor(), &self.m[n], &self.v[n], g, &h)?;
+                continue;
+            }
+            let g = (g.detach() * grad_scale)?;
+            let g = &g;
+            let m = ((&self.m[n] * self.beta1)? + (g * (1.0 - self.beta1))?)?;
+            let v = ((&self.v[n] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
             let theta = (p.as_tensor() * (1.0 - lr * decay))?;
             let denom = ((v.sqrt()? / bc2.sqrt())? + self.eps)?;
             let theta = (theta - ((m.clone() / denom)? * (lr / bc1))?)?;
@@ -404,11 +432,13 @@ pub fn train(
                     }
                 }
             }
-            if cfg.clip > 0.0 {
-                clip_grads(&mut grads, cfg.clip).map_err(cerr)?;
-            }
+            let scale = if cfg.clip > 0.0 {
+                clip_scale(&grads, cfg.clip).map_err(cerr)?.1
+            } else {
+                1.0
+            };
             let lr = lr_at(state.step, cfg.lr, cfg.warmup_steps, total);
-            opt.step(&params, &grads, lr).map_err(cerr)?;
+            opt.step_scaled(&params, &grads, lr, scale).map_err(cerr)?;
             state.step += 1;
             bi = group_end;
             let train_loss = loss_sum / n_micro as f64;
@@ -552,24 +582,20 @@ fn fresh_model(
     Ok((tok, config, w))
 }
 
-/// Scale gradients so their global L2 norm is at most `max`; returns the norm.
-pub fn clip_grads(grads: &mut HashMap<String, Tensor>, max: f64) -> candle_core::Result<f64> {
+/// Gradient clipping by global L2 norm: `(norm, scale)`, where `scale`
+/// (≤ 1) brings the norm to at most `max`; pass it to
+/// [`AdamW::step_scaled`] (the gradients are not rewritten).
+pub fn clip_scale(grads: &HashMap<String, Tensor>, max: f64) -> candle_core::Result<(f64, f64)> {
+    // summed in name order, so the norm does not depend on hash order
+    let mut names: Vec<&String> = grads.keys().collect();
+    names.sort();
     let mut sq = 0f64;
-    for g in grads.values() {
-        sq += g
-            .sqr()?
-            .sum_all()?
-            .to_dtype(DType::F64)?
-            .to_scalar::<f64>()?;
+    for n in names {
+        sq += crate::lm::ops::sum_squares(&grads[n])?;
     }
     let norm = sq.sqrt();
-    if norm > max {
-        let s = max / (norm + 1e-6);
-        for g in grads.values_mut() {
-            *g = (&*g * s)?;
-        }
-    }
-    Ok(norm)
+    let scale = if norm > max { max / (norm + 1e-6) } else { 1.0 };
+    Ok((norm, scale))
 }
 
 /// Mean validation loss (token-weighted).

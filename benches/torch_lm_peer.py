@@ -46,7 +46,8 @@ if a.mode == "train":
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
-    step()  # warm-up
+    step()  # two warm-up steps, as corplex takes
+    step()
     t = time.perf_counter()
     for _ in range(a.steps):
         step()

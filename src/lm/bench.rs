@@ -81,6 +81,9 @@ pub fn time_train(cfg: &Config, batch: usize, seq: usize, steps: usize) -> Resul
         let (_, scale) = clip_scale(&grads, 1.0).map_err(cerr)?;
         opt.step_scaled(&params, &grads, 5e-4, scale).map_err(cerr)
     };
+    // two warm-up steps (the peer takes the same): the first touches the
+    // optimizer state, the second settles the allocator
+    step()?;
     step()?;
     let t0 = Instant::now();
     for _ in 0..steps {
@@ -138,7 +141,7 @@ pub fn run(python: Option<&Path>, out: Option<&Path>) -> Result<Vec<LmBenchRow>>
     let tiny = Config::named("tiny", vocab).expect("tiny");
     let small = Config::named("small", vocab).expect("small");
     let mut rows = Vec::new();
-    for (name, cfg, batch, seq, steps) in [("tiny", &tiny, 8, 128, 5), ("small", &small, 4, 64, 3)]
+    for (name, cfg, batch, seq, steps) in [("tiny", &tiny, 8, 128, 5), ("small", &small, 4, 64, 6)]
     {
         eprintln!("corplex: timing training, {name} [{batch}×{seq}] …");
         let ours = time_train(cfg, batch, seq, steps)?;

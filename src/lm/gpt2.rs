@@ -362,6 +362,11 @@ impl Gpt2 {
         self.head(&self.hidden(ids, positions, attn_bias, cache)?)
     }
 
+    /// The token embedding `[vocab, n_embd]`, which is also the LM head.
+    pub fn wte(&self) -> &Tensor {
+        &self.wte
+    }
+
     /// Logits `[B, T, vocab]` of final hidden states `[B, T, n_embd]` (the
     /// tied LM head). Generation applies it to the last position only.
     pub fn head(&self, x: &Tensor) -> CResult<Tensor> {

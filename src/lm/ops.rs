@@ -365,6 +365,41 @@ pub fn fast_tanh(x: f32) -> f32 {
     p / q
 }
 
+/// exp(x) for x ≤ 0 (softmax and cross-entropy arguments, max
+/// subtracted): Cephes' `expf` reduction `x = n·ln 2 + r` with its degree-5
+/// polynomial for e^r, and 2ⁿ built in the exponent bits. Branch-free, so
+/// row loops vectorise; within 2 ulp of `f32::exp` (tested) and 0 below
+/// −87.34 (where e^x is subnormal).
+#[inline(always)]
+pub fn fast_exp_neg(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const C1: f32 = 0.693_359_4;
+    const C2: f32 = -2.121_944_4e-4;
+    const P: [f32; 6] = [
+        1.987_569_1e-4,
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        1.666_666_5e-1,
+        5e-1,
+    ];
+    let under = x < -87.336_54;
+    let x = x.clamp(-87.336_54, 0.0);
+    let n = (x * LOG2E + 0.5).floor();
+    let r = x - n * C1 - n * C2;
+    let mut y = P[0];
+    for &c in &P[1..] {
+        y = y * r + c;
+    }
+    let y = y * r * r + r + 1.0;
+    let scale = f32::from_bits((((n as i32) + 127) as u32) << 23);
+    if under {
+        0.0
+    } else {
+        y * scale
+    }
+}
+
 /// GELU-tanh ("gelu_new") of one value.
 #[inline]
 fn gelu(x: f32) -> f32 {
@@ -542,6 +577,22 @@ mod gelu_tests {
     }
 
     #[test]
+    fn fast_exp_is_within_2_ulp_of_libm() {
+        let mut worst = 0u32;
+        for i in 0..=2_000_000 {
+            let x = -(i as f32) * 4.4e-5;
+            let (a, b) = (fast_exp_neg(x), x.exp());
+            if b > f32::MIN_POSITIVE {
+                worst = worst.max(a.to_bits().abs_diff(b.to_bits()));
+            }
+        }
+        assert!(worst <= 2, "{worst} ulp");
+        assert_eq!(fast_exp_neg(0.0), 1.0);
+        assert_eq!(fast_exp_neg(-100.0), 0.0);
+        assert_eq!(fast_exp_neg(f32::NEG_INFINITY), 0.0);
+    }
+
+    #[test]
     fn fast_tanh_is_within_5e7_of_libm() {
         let mut worst = 0f32;
         for i in -200_000..=200_000 {
@@ -595,14 +646,32 @@ impl candle_core::CustomOp2 for CrossEntropy {
         if t.len() != n {
             candle_core::bail!("corplex cross entropy: {n} rows but {} targets", t.len())
         }
-        let mut out = vec![0f32; n];
-        out.par_iter_mut()
-            .zip(x.par_chunks(v).zip(t.par_iter()))
-            .for_each(|(o, (row, &tg))| {
-                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let sum: f32 = row.iter().map(|&z| (z - max).exp()).sum();
-                *o = max + sum.ln() - row[tg as usize];
-            });
+        if let Some(&bad) = t.iter().find(|&&tg| tg as usize >= v) {
+            candle_core::bail!("corplex cross entropy: target {bad} ≥ vocabulary {v}")
+        }
+        let mut out = Vec::with_capacity(n);
+        x.par_chunks(v)
+            .zip(t.par_iter())
+            .map(|(row, &tg)| {
+                pulp::Arch::new().dispatch(|| {
+                    let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let mut acc = [0f32; 16];
+                    let chunks = row.chunks_exact(16);
+                    let rest: f32 = chunks
+                        .remainder()
+                        .iter()
+                        .map(|&z| fast_exp_neg(z - max))
+                        .sum();
+                    for c in chunks {
+                        for l in 0..16 {
+                            acc[l] += fast_exp_neg(c[l] - max);
+                        }
+                    }
+                    let sum = acc.iter().sum::<f32>() + rest;
+                    max + sum.ln() - row[tg as usize]
+                })
+            })
+            .collect_into_vec(&mut out);
         Ok((CpuStorage::F32(out), Shape::from(n)))
     }
 
@@ -610,10 +679,12 @@ impl candle_core::CustomOp2 for CrossEntropy {
         &self,
         logits: &Tensor,
         targets: &Tensor,
-        _res: &Tensor,
+        res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let g = logits.apply_op3_no_bwd(targets, &grad.contiguous()?, &CrossEntropyGrad)?;
+        // the loss and its gradient, per row, side by side: [N, 2]
+        let lg = Tensor::stack(&[res, &grad.contiguous()?], 1)?;
+        let g = logits.apply_op3_no_bwd(targets, &lg, &CrossEntropyGrad)?;
         Ok((Some(g), None))
     }
 }
@@ -625,7 +696,9 @@ impl candle_core::CustomOp3 for CrossEntropyGrad {
         "corplex-cross-entropy-grad"
     }
 
-    /// (softmax(row) − onehot(target)) · grad[row].
+    /// (softmax(row) − onehot(target)) · grad[row], with the row's
+    /// log-sum-exp recovered from its loss (`lse = loss + z[target]`): one
+    /// exp per element, written straight into the result.
     fn cpu_fwd(
         &self,
         s1: &CpuStorage,
@@ -637,24 +710,30 @@ impl candle_core::CustomOp3 for CrossEntropyGrad {
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = contiguous::<f32>(s1, l1, "cross entropy grad")?;
         let t = contiguous::<u32>(s2, l2, "cross entropy grad")?;
-        let g = contiguous::<f32>(s3, l3, "cross entropy grad")?;
-        let (_, v) = l1.shape().dims2()?;
-        let mut d = vec![0f32; x.len()];
-        d.par_chunks_mut(v)
+        let lg = contiguous::<f32>(s3, l3, "cross entropy grad")?;
+        let (n, v) = l1.shape().dims2()?;
+        if t.len() != n || lg.len() != 2 * n {
+            candle_core::bail!("corplex cross entropy grad: shapes differ")
+        }
+        let mut d: Vec<f32> = Vec::with_capacity(x.len());
+        d.spare_capacity_mut()[..x.len()]
+            .par_chunks_mut(v)
             .zip(x.par_chunks(v))
-            .zip(t.par_iter().zip(g.par_iter()))
-            .for_each(|((d, row), (&tg, &gr))| {
-                let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let mut sum = 0f32;
-                for (d, &z) in d.iter_mut().zip(row) {
-                    let e = (z - max).exp();
-                    *d = e;
-                    sum += e;
-                }
-                let k = gr / sum;
-                d.iter_mut().for_each(|e| *e *= k);
-                d[tg as usize] -= gr;
+            .enumerate()
+            .for_each(|(r, (out, row))| {
+                let tg = t[r] as usize;
+                let (loss, gr) = (lg[2 * r], lg[2 * r + 1]);
+                let lse = loss + row[tg];
+                pulp::Arch::new().dispatch(|| {
+                    for (o, &z) in out.iter_mut().zip(row) {
+                        o.write(fast_exp_neg(z - lse) * gr);
+                    }
+                });
+                out[tg].write((fast_exp_neg(row[tg] - lse) - 1.0) * gr);
             });
+        // SAFETY: the loop above wrote every one of the x.len() elements
+        // (rows of v, n rows) of the spare capacity reserved for them.
+        unsafe { d.set_len(x.len()) };
         Ok((CpuStorage::F32(d), l1.shape().clone()))
     }
 }
@@ -669,6 +748,105 @@ pub fn cross_entropy_rows(logits: &Tensor, targets: &Tensor) -> candle_core::Res
     } else {
         let lsm = candle_nn::ops::log_softmax(logits, D::Minus1)?;
         lsm.gather(&targets.unsqueeze(1)?, 1)?.squeeze(1)?.neg()
+    }
+}
+
+/// Cross-entropy of the tied LM head: per row of `h` `[N, k]` (final
+/// hidden states), `logsumexp(h·Wᵀ) − (h·Wᵀ)[target]` with `W` `[V, k]`
+/// (CPU, f32), differentiable in `h` and `W`.
+///
+/// The logits are computed outside the autograd graph and kept by the op;
+/// the backward turns them into their gradient in place and multiplies
+/// out `dh = G·W` and `dW = Gᵀ·h`. Through candle's graph the `[N, V]`
+/// logits gradient would be allocated, zero-filled and accumulated by an
+/// addition — three extra passes over the largest tensor of a step.
+pub fn head_cross_entropy(h: &Tensor, w: &Tensor, targets: &Tensor) -> candle_core::Result<Tensor> {
+    let logits = h.detach().matmul(&w.detach().t()?)?;
+    let targets = targets.contiguous()?;
+    let loss = logits.apply_op2_no_bwd(&targets, &CrossEntropy)?;
+    h.apply_op3(w, &loss.detach(), HeadCrossEntropy { logits, targets })
+}
+
+/// See [`head_cross_entropy`]: the forward hands back the loss computed
+/// beside it; the backward owns the logits.
+struct HeadCrossEntropy {
+    logits: Tensor,
+    targets: Tensor,
+}
+
+impl candle_core::CustomOp3 for HeadCrossEntropy {
+    fn name(&self) -> &'static str {
+        "corplex-head-cross-entropy"
+    }
+
+    fn cpu_fwd(
+        &self,
+        _s1: &CpuStorage,
+        _l1: &Layout,
+        _s2: &CpuStorage,
+        _l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let loss = contiguous::<f32>(s3, l3, "head cross entropy")?;
+        Ok((CpuStorage::F32(loss.to_vec()), l3.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        h: &Tensor,
+        w: &Tensor,
+        loss: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let lg = Tensor::stack(&[loss, &grad.contiguous()?], 1)?;
+        self.logits
+            .inplace_op3(&self.targets, &lg, &CrossEntropyGradInPlace)?;
+        let g = &self.logits;
+        let dh = g.matmul(w)?;
+        let dw = g.t()?.matmul(h)?;
+        Ok((Some(dh), Some(dw), None))
+    }
+}
+
+/// [`CrossEntropyGrad`] written over the logits themselves.
+struct CrossEntropyGradInPlace;
+
+impl candle_core::InplaceOp3 for CrossEntropyGradInPlace {
+    fn name(&self) -> &'static str {
+        "corplex-cross-entropy-grad-inplace"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<()> {
+        let (n, v) = l1.shape().dims2()?;
+        let x = contiguous_mut(s1, l1, "cross entropy grad")?;
+        let t = contiguous::<u32>(s2, l2, "cross entropy grad")?;
+        let lg = contiguous::<f32>(s3, l3, "cross entropy grad")?;
+        if t.len() != n || lg.len() != 2 * n {
+            candle_core::bail!("corplex cross entropy grad: shapes differ")
+        }
+        x.par_chunks_mut(v).enumerate().for_each(|(r, row)| {
+            let tg = t[r] as usize;
+            let (loss, gr) = (lg[2 * r], lg[2 * r + 1]);
+            let lse = loss + row[tg];
+            let zt = row[tg];
+            pulp::Arch::new().dispatch(|| {
+                for z in row.iter_mut() {
+                    *z = fast_exp_neg(*z - lse) * gr;
+                }
+            });
+            row[tg] = (fast_exp_neg(zt - lse) - 1.0) * gr;
+        });
+        Ok(())
     }
 }
 
@@ -1144,9 +1322,10 @@ pub fn sum_squares(t: &Tensor) -> candle_core::Result<f64> {
         candle_core::bail!("corplex sum of squares: not on the CPU")
     };
     let x = contiguous::<f32>(cs, l, "sum of squares")?;
+    // f32 in 16 lanes within a block (vectorized), f64 across blocks
     let parts: Vec<f64> = x
         .par_chunks(ELEM_BLOCK)
-        .map(|c| c.iter().map(|&a| (a as f64) * (a as f64)).sum::<f64>())
+        .map(|c| pulp::Arch::new().dispatch(|| dot(c, c) as f64))
         .collect();
     Ok(parts.iter().sum())
 }

@@ -263,9 +263,17 @@ pub fn batch_loss(model: &Gpt2, b: &Batch, dev: &Device) -> candle_core::Result<
     let inputs = Tensor::from_vec(b.inputs.clone(), (b.b, b.t), dev)?;
     let targets = Tensor::from_vec(b.targets.clone(), b.b * b.t, dev)?;
     let mask = Tensor::from_vec(b.mask.clone(), b.b * b.t, dev)?;
-    let logits = model.forward(&inputs, None, None, None)?;
-    let logits = logits.reshape((b.b * b.t, ()))?;
-    let per_token = crate::lm::ops::cross_entropy_rows(&logits, &targets)?;
+    let per_token = if dev.is_cpu() {
+        // the LM head and the loss in one op: the logits never enter the
+        // autograd graph (see ops::head_cross_entropy)
+        let h = model.hidden(&inputs, None, None, None)?;
+        let h = h.reshape((b.b * b.t, ()))?;
+        crate::lm::ops::head_cross_entropy(&h, model.wte(), &targets)?
+    } else {
+        let logits = model.forward(&inputs, None, None, None)?;
+        let logits = logits.reshape((b.b * b.t, ()))?;
+        crate::lm::ops::cross_entropy_rows(&logits, &targets)?
+    };
     let n = b.n_targets().max(1) as f64;
     (per_token * mask)?.sum_all()? / n
 }

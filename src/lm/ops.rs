@@ -385,7 +385,8 @@ pub fn fast_exp_neg(x: f32) -> f32 {
     ];
     let under = x < -87.336_54;
     let x = x.clamp(-87.336_54, 0.0);
-    let n = (x * LOG2E + 0.5).floor();
+    // round to nearest by truncation (x ≤ 0), which vectorizes everywhere
+    let n = ((x * LOG2E - 0.5) as i32) as f32;
     let r = x - n * C1 - n * C2;
     let mut y = P[0];
     for &c in &P[1..] {
@@ -684,57 +685,9 @@ impl candle_core::CustomOp2 for CrossEntropy {
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         // the loss and its gradient, per row, side by side: [N, 2]
         let lg = Tensor::stack(&[res, &grad.contiguous()?], 1)?;
-        let g = logits.apply_op3_no_bwd(targets, &lg, &CrossEntropyGrad)?;
+        let g = logits.detach().copy()?;
+        g.inplace_op3(&targets.contiguous()?, &lg, &CrossEntropyGradInPlace)?;
         Ok((Some(g), None))
-    }
-}
-
-struct CrossEntropyGrad;
-
-impl candle_core::CustomOp3 for CrossEntropyGrad {
-    fn name(&self) -> &'static str {
-        "corplex-cross-entropy-grad"
-    }
-
-    /// (softmax(row) − onehot(target)) · grad[row], with the row's
-    /// log-sum-exp recovered from its loss (`lse = loss + z[target]`): one
-    /// exp per element, written straight into the result.
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = contiguous::<f32>(s1, l1, "cross entropy grad")?;
-        let t = contiguous::<u32>(s2, l2, "cross entropy grad")?;
-        let lg = contiguous::<f32>(s3, l3, "cross entropy grad")?;
-        let (n, v) = l1.shape().dims2()?;
-        if t.len() != n || lg.len() != 2 * n {
-            candle_core::bail!("corplex cross entropy grad: shapes differ")
-        }
-        let mut d: Vec<f32> = Vec::with_capacity(x.len());
-        d.spare_capacity_mut()[..x.len()]
-            .par_chunks_mut(v)
-            .zip(x.par_chunks(v))
-            .enumerate()
-            .for_each(|(r, (out, row))| {
-                let tg = t[r] as usize;
-                let (loss, gr) = (lg[2 * r], lg[2 * r + 1]);
-                let lse = loss + row[tg];
-                pulp::Arch::new().dispatch(|| {
-                    for (o, &z) in out.iter_mut().zip(row) {
-                        o.write(fast_exp_neg(z - lse) * gr);
-                    }
-                });
-                out[tg].write((fast_exp_neg(row[tg] - lse) - 1.0) * gr);
-            });
-        // SAFETY: the loop above wrote every one of the x.len() elements
-        // (rows of v, n rows) of the spare capacity reserved for them.
-        unsafe { d.set_len(x.len()) };
-        Ok((CpuStorage::F32(d), l1.shape().clone()))
     }
 }
 
@@ -810,7 +763,9 @@ impl candle_core::CustomOp3 for HeadCrossEntropy {
     }
 }
 
-/// [`CrossEntropyGrad`] written over the logits themselves.
+/// The cross-entropy gradient `(softmax(row) − onehot(target)) · grad[row]`
+/// written over the logits themselves, with the row's log-sum-exp recovered
+/// from its loss (`lse = loss + z[target]`): one exp per element.
 struct CrossEntropyGradInPlace;
 
 impl candle_core::InplaceOp3 for CrossEntropyGradInPlace {

@@ -97,6 +97,15 @@ pub struct CorpusResult {
     pub accumulator: Accumulator,
 }
 
+/// Tag and parse a tokenized `doc` when the context has a pipeline, then
+/// add it to `acc`.
+fn add_doc(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) {
+    if let Some(p) = cx.pipeline {
+        p.annotate(doc);
+    }
+    acc.add(doc, cx);
+}
+
 /// Analyse documents already in memory (library use): tokenize, tag and
 /// parse when the context has a pipeline, and accumulate.
 pub fn accumulate<I: IntoParallelIterator<Item = String>>(texts: I, cx: &Context) -> Accumulator {
@@ -107,10 +116,7 @@ pub fn accumulate<I: IntoParallelIterator<Item = String>>(texts: I, cx: &Context
             |(mut acc, mut doc), text| {
                 // one Doc per worker split, its buffers reused item after item
                 doc.reset(text);
-                if let Some(p) = cx.pipeline {
-                    p.annotate(&mut doc);
-                }
-                acc.add(&doc, cx);
+                add_doc(&mut acc, &mut doc, cx);
                 (acc, doc)
             },
         )
@@ -174,16 +180,13 @@ pub fn analyze_spec(
         rayon::spawn(move || {
             let mut acc = pool
                 .lock()
-                .map(|mut p| p.pop())
-                .unwrap_or_default()
+                .ok()
+                .and_then(|mut p| p.pop())
                 .unwrap_or_default();
             let mut doc = Doc::default();
             for text in work.texts() {
                 doc.reset_from(text);
-                if let Some(p) = cx.pipeline {
-                    p.annotate(&mut doc);
-                }
-                acc.add(&doc, &cx);
+                add_doc(&mut acc, &mut doc, &cx);
             }
             if let Ok(mut p) = pool.lock() {
                 p.push(acc);

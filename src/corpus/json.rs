@@ -115,11 +115,20 @@ impl<'de> Visitor<'de> for Elements<'_, '_> {
 /// ones are streamed.
 const SLURP_MAX: u64 = 16 << 20;
 
-/// Stream the elements of a top-level JSON array to `each(record, value)`.
-/// `len` is the file's size, when known: a small file is parsed from memory.
+/// The whole array through `elements`, then nothing but whitespace.
+fn drive<'de, R: serde_json::de::Read<'de>>(
+    mut de: serde_json::Deserializer<R>,
+    elements: Elements<'_, '_>,
+) -> serde_json::Result<()> {
+    de.deserialize_seq(elements)?;
+    de.end()
+}
+
+/// Stream the elements of a top-level JSON array read from `path` (through
+/// `reader`) to `each(record, value)`; a small file is parsed from memory.
 pub fn stream_array<R: Read>(
     mut reader: R,
-    len: Option<u64>,
+    path: &Path,
     loc: &Location,
     each: &mut dyn FnMut(u64, Value) -> Result<()>,
 ) -> Result<()> {
@@ -128,16 +137,16 @@ pub fn stream_array<R: Read>(
         each,
         stop: &mut stop,
     };
-    let res = if len.is_some_and(|n| n <= SLURP_MAX) {
-        let mut buf = Vec::with_capacity(len.unwrap_or(0) as usize);
-        reader
-            .read_to_end(&mut buf)
-            .map_err(|e| Error::input(loc.clone(), format!("cannot read: {e}")))?;
-        let mut de = serde_json::Deserializer::from_slice(&buf);
-        de.deserialize_seq(elements).and_then(|_| de.end())
-    } else {
-        let mut de = serde_json::Deserializer::from_reader(reader);
-        de.deserialize_seq(elements).and_then(|_| de.end())
+    let len = std::fs::metadata(path).map(|m| m.len()).ok();
+    let res = match len {
+        Some(n) if n <= SLURP_MAX => {
+            let mut buf = Vec::with_capacity(n as usize);
+            reader
+                .read_to_end(&mut buf)
+                .map_err(|e| Error::io(path, e))?;
+            drive(serde_json::Deserializer::from_slice(&buf), elements)
+        }
+        _ => drive(serde_json::Deserializer::from_reader(reader), elements),
     };
     if let Some(e) = stop {
         return Err(e);
@@ -193,23 +202,18 @@ pub fn read_json(
     let mut r = open_text(path, counter)?;
     match peek_start(&mut r, path)? {
         None => Ok(()),
-        Some(b'[') => stream_array(
-            r,
-            std::fs::metadata(path).ok().map(|m| m.len()),
-            &loc,
-            &mut |i, v| {
-                let at = loc.at_record(i);
-                match select(&v, &fp, &at) {
-                    Ok(texts) => {
-                        for t in texts {
-                            emit(sink, report, t)?;
-                        }
-                        Ok(())
+        Some(b'[') => stream_array(r, path, &loc, &mut |i, v| {
+            let at = loc.at_record(i);
+            match select(&v, &fp, &at) {
+                Ok(texts) => {
+                    for t in texts {
+                        emit(sink, report, t)?;
                     }
-                    Err(e) => bad(report, opts, e),
+                    Ok(())
                 }
-            },
-        ),
+                Err(e) => bad(report, opts, e),
+            }
+        }),
         Some(_) => {
             let v: Value = serde_json::from_reader(r).map_err(|e| {
                 Error::input(

@@ -90,22 +90,20 @@ pub fn read(
     let mut r = open_text(path, counter)?;
     match peek_start(&mut r, path)? {
         None => Ok(()),
-        Some(b'[') => stream_array(
-            r,
-            std::fs::metadata(path).ok().map(|m| m.len()),
-            &loc,
-            &mut |i, v| match alpaca_turns(&v, &loc.at_record(i)) {
-                Ok(turns) => {
-                    for (u, t) in turns {
-                        if keep(opts.role, u) {
-                            emit(sink, report, &t)?;
-                        }
+        Some(b'[') => stream_array(r, path, &loc, &mut |i, v| match alpaca_turns(
+            &v,
+            &loc.at_record(i),
+        ) {
+            Ok(turns) => {
+                for (u, t) in turns {
+                    if keep(opts.role, u) {
+                        emit(sink, report, &t)?;
                     }
-                    Ok(())
                 }
-                Err(e) => bad(report, opts, e),
-            },
-        ),
+                Ok(())
+            }
+            Err(e) => bad(report, opts, e),
+        }),
         Some(_) => for_each_line(&mut r, path, &loc, opts, report, |line, text, report| {
             if text.trim().is_empty() {
                 return Ok(());

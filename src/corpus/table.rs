@@ -17,8 +17,8 @@ use std::sync::Arc;
 use polars::prelude::*;
 
 use crate::corpus::{
-    bad, check_binary, emit, for_each_line, open_file, open_text, BytesRead, ReadOptions,
-    ReadReport, Sink,
+    check_binary, emit, for_each_line, open_file, open_text, BytesRead, ReadOptions, ReadReport,
+    Sink,
 };
 use crate::error::{Error, Location, Result};
 
@@ -64,6 +64,14 @@ fn polars_err(loc: &Location, e: PolarsError) -> Error {
     )
 }
 
+/// A row without a value in the column is no item; with `--skip-bad` it
+/// is reported.
+fn null_cell(report: &mut ReadReport, opts: &ReadOptions, at: Location) {
+    if opts.skip_bad {
+        report.skip(&Error::input(at, "empty (null) cell"));
+    }
+}
+
 fn emit_column(
     df: &DataFrame,
     col: &str,
@@ -79,15 +87,7 @@ fn emit_column(
     for (i, v) in ca.iter().enumerate() {
         match v {
             Some(t) => emit(sink, report, t)?,
-            None => {
-                // a null cell is no item; with --skip-bad it is reported
-                if opts.skip_bad {
-                    report.skip(&Error::input(
-                        loc.at_record(first_record + i as u64),
-                        "empty (null) cell",
-                    ));
-                }
-            }
+            None => null_cell(report, opts, loc.at_record(first_record + i as u64)),
         }
     }
     Ok(())
@@ -128,15 +128,8 @@ pub fn read_tsv(
             match text.split('\t').nth(*idx) {
                 Some(cell) => emit(sink, report, cell),
                 None => {
-                    if opts.skip_bad {
-                        bad(
-                            report,
-                            opts,
-                            Error::input(loc.at_line(line), "no cell in this column"),
-                        )
-                    } else {
-                        Ok(())
-                    }
+                    null_cell(report, opts, loc.at_line(line));
+                    Ok(())
                 }
             }
         },

@@ -78,7 +78,7 @@ pub fn time_train(cfg: &Config, batch: usize, seq: usize, steps: usize) -> Resul
             .iter()
             .filter_map(|(n, p)| g.get(p.as_tensor()).map(|t| (n.clone(), t.detach())))
             .collect();
-        let (_, scale) = clip_scale(&grads, 1.0).map_err(cerr)?;
+        let scale = clip_scale(&grads, 1.0).map_err(cerr)?;
         opt.step_scaled(&params, &grads, 5e-4, scale).map_err(cerr)
     };
     // two warm-up steps (the peer takes the same): the first touches the

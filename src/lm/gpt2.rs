@@ -160,13 +160,7 @@ struct Conv1D {
 impl Conv1D {
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
         let (b, t, c) = x.dims3()?;
-        let x = x.reshape((b * t, c))?;
-        let y = if b * t <= crate::lm::ops::SMALL_ROWS && x.device().is_cpu() {
-            // decoding: a few rows against the whole matrix, on every core
-            crate::lm::ops::linear_small(&x, &self.w, &self.b)?
-        } else {
-            x.matmul(&self.w)?.broadcast_add(&self.b)?
-        };
+        let y = crate::lm::ops::linear(&x.reshape((b * t, c))?, &self.w, &self.b)?;
         y.reshape((b, t, ()))
     }
 }
@@ -371,12 +365,7 @@ impl Gpt2 {
     /// tied LM head). Generation applies it to the last position only.
     pub fn head(&self, x: &Tensor) -> CResult<Tensor> {
         let (b, t, e) = x.dims3()?;
-        let x = x.reshape((b * t, e))?;
-        let logits = if b * t <= crate::lm::ops::SMALL_ROWS && x.device().is_cpu() {
-            crate::lm::ops::matmul_nt_small(&x, &self.wte)?
-        } else {
-            x.matmul(&self.wte.t()?)?
-        };
+        let logits = crate::lm::ops::matmul_nt(&x.reshape((b * t, e))?, &self.wte)?;
         logits.reshape((b, t, self.config.vocab_size))
     }
 

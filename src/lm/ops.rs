@@ -683,10 +683,8 @@ impl candle_core::CustomOp2 for CrossEntropy {
         res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        // the loss and its gradient, per row, side by side: [N, 2]
-        let lg = Tensor::stack(&[res, &grad.contiguous()?], 1)?;
         let g = logits.detach().copy()?;
-        g.inplace_op3(&targets.contiguous()?, &lg, &CrossEntropyGradInPlace)?;
+        ce_grad_over(&g, &targets.contiguous()?, res, grad)?;
         Ok((Some(g), None))
     }
 }
@@ -706,7 +704,7 @@ pub fn cross_entropy_rows(logits: &Tensor, targets: &Tensor) -> candle_core::Res
 
 /// Cross-entropy of the tied LM head: per row of `h` `[N, k]` (final
 /// hidden states), `logsumexp(h·Wᵀ) − (h·Wᵀ)[target]` with `W` `[V, k]`
-/// (CPU, f32), differentiable in `h` and `W`.
+/// (fused on CPU f32, composed elsewhere), differentiable in `h` and `W`.
 ///
 /// The logits are computed outside the autograd graph and kept by the op;
 /// the backward turns them into their gradient in place and multiplies
@@ -714,6 +712,9 @@ pub fn cross_entropy_rows(logits: &Tensor, targets: &Tensor) -> candle_core::Res
 /// logits gradient would be allocated, zero-filled and accumulated by an
 /// addition — three extra passes over the largest tensor of a step.
 pub fn head_cross_entropy(h: &Tensor, w: &Tensor, targets: &Tensor) -> candle_core::Result<Tensor> {
+    if !h.device().is_cpu() || h.dtype() != candle_core::DType::F32 {
+        return cross_entropy_rows(&h.matmul(&w.t()?)?, targets);
+    }
     let logits = h.detach().matmul(&w.detach().t()?)?;
     let targets = targets.contiguous()?;
     let loss = logits.apply_op2_no_bwd(&targets, &CrossEntropy)?;
@@ -753,14 +754,25 @@ impl candle_core::CustomOp3 for HeadCrossEntropy {
         _res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let lg = Tensor::stack(&[loss, &grad.contiguous()?], 1)?;
-        self.logits
-            .inplace_op3(&self.targets, &lg, &CrossEntropyGradInPlace)?;
+        ce_grad_over(&self.logits, &self.targets, loss, grad)?;
         let g = &self.logits;
         let dh = g.matmul(w)?;
         let dw = g.t()?.matmul(h)?;
         Ok((Some(dh), Some(dw), None))
     }
+}
+
+/// Turn `logits` (contiguous, owned by the caller) into the cross-entropy
+/// gradient, given each row's `loss` and incoming `grad`.
+fn ce_grad_over(
+    logits: &Tensor,
+    targets: &Tensor,
+    loss: &Tensor,
+    grad: &Tensor,
+) -> candle_core::Result<()> {
+    // the loss and its gradient, per row, side by side: [N, 2]
+    let lg = Tensor::stack(&[loss, &grad.contiguous()?], 1)?;
+    logits.inplace_op3(targets, &lg, &CrossEntropyGradInPlace)
 }
 
 /// The cross-entropy gradient `(softmax(row) − onehot(target)) · grad[row]`
@@ -848,6 +860,26 @@ mod ce_tests {
 /// [`matmul_nt_small`]); more go to candle's matmul.
 pub const SMALL_ROWS: usize = 4;
 
+/// `x·W + b` for `x` `[m, k]`, `W` `[k, n]`: [`linear_small`] for a few rows
+/// on CPU (decoding), candle's matmul otherwise.
+pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    if x.dim(0)? <= SMALL_ROWS && x.device().is_cpu() {
+        linear_small(x, w, b)
+    } else {
+        x.matmul(w)?.broadcast_add(b)
+    }
+}
+
+/// `x·Wᵀ` for `x` `[m, k]`, `W` `[n, k]`: [`matmul_nt_small`] for a few
+/// rows on CPU (decoding), candle's matmul otherwise.
+pub fn matmul_nt(x: &Tensor, w: &Tensor) -> candle_core::Result<Tensor> {
+    if x.dim(0)? <= SMALL_ROWS && x.device().is_cpu() {
+        matmul_nt_small(x, w)
+    } else {
+        x.matmul(&w.t()?)
+    }
+}
+
 /// Output columns per task of the decoding head.
 const COL_BLOCK: usize = 256;
 /// Weight rows per task of [`linear_small`].
@@ -856,9 +888,10 @@ const ROW_BLOCK: usize = 128;
 /// `y = x·W + b` for a few rows: `x` `[m, k]` (m ≤ [`SMALL_ROWS`]), `W`
 /// `[k, n]` row-major, `b` `[n]`. Decoding multiplies one position by every
 /// weight matrix; gemm's one-row path runs on one thread, and this one
-/// splits the weight's rows over the pool, each block streamed once. Every output is summed in the same order whatever the thread
-/// count, so results are deterministic. Differentiable (the backward is
-/// the usual two matmuls).
+/// splits the weight's rows over the pool, each block streamed once. Every
+/// output is summed in the same order whatever the thread count, so
+/// results are deterministic. Differentiable (the backward is the usual
+/// two matmuls).
 pub fn linear_small(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearSmall)
@@ -1135,9 +1168,9 @@ pub struct AdamHyper {
 const ELEM_BLOCK: usize = 1 << 14;
 
 /// One AdamW step of `p` in place, its moments `m` and `v` updated in place
-/// too, from gradient `g` (CPU, f32, all the same shape). Two passes over
-/// memory (moments, then parameter) instead of a dozen temporary tensors
-/// of the parameter's size. Element-wise, so deterministic.
+/// too, from gradient `g` (CPU, f32, all the same shape): three
+/// element-wise passes (each moment, then the parameter) instead of a dozen
+/// temporary tensors of the parameter's size. Deterministic.
 pub fn adamw_update(
     p: &Tensor,
     m: &Tensor,
@@ -1220,6 +1253,9 @@ impl candle_core::InplaceOp2 for AdamMoment {
     }
 }
 
+/// The parameter update from the new moments, in place.
+struct AdamParam(AdamHyper);
+
 impl candle_core::InplaceOp3 for AdamParam {
     fn name(&self) -> &'static str {
         "corplex-adam-param"
@@ -1256,9 +1292,6 @@ impl candle_core::InplaceOp3 for AdamParam {
         Ok(())
     }
 }
-
-/// The parameter update from the new moments.
-struct AdamParam(AdamHyper);
 
 /// Sum of the squares of a tensor's elements, in f64 (gradient norms):
 /// one read on CPU, summed in fixed blocks so the result does not depend

@@ -164,8 +164,8 @@ impl AdamW {
 
     /// [`AdamW::step`] with every gradient multiplied by `grad_scale` first
     /// (gradient clipping, see [`clip_scale`]). On CPU the moments and the
-    /// parameters are updated in place, in two passes over memory
-    /// ([`crate::lm::ops::adamw_update`]); elsewhere with tensor ops.
+    /// parameters are updated in place ([`crate::lm::ops::adamw_update`]);
+    /// elsewhere with tensor ops.
     pub fn step_scaled(
         &mut self,
         params: &[(String, Var)],
@@ -263,17 +263,11 @@ pub fn batch_loss(model: &Gpt2, b: &Batch, dev: &Device) -> candle_core::Result<
     let inputs = Tensor::from_vec(b.inputs.clone(), (b.b, b.t), dev)?;
     let targets = Tensor::from_vec(b.targets.clone(), b.b * b.t, dev)?;
     let mask = Tensor::from_vec(b.mask.clone(), b.b * b.t, dev)?;
-    let per_token = if dev.is_cpu() {
-        // the LM head and the loss in one op: the logits never enter the
-        // autograd graph (see ops::head_cross_entropy)
-        let h = model.hidden(&inputs, None, None, None)?;
-        let h = h.reshape((b.b * b.t, ()))?;
-        crate::lm::ops::head_cross_entropy(&h, model.wte(), &targets)?
-    } else {
-        let logits = model.forward(&inputs, None, None, None)?;
-        let logits = logits.reshape((b.b * b.t, ()))?;
-        crate::lm::ops::cross_entropy_rows(&logits, &targets)?
-    };
+    // the LM head and the loss in one op: on CPU the logits never enter
+    // the autograd graph (see ops::head_cross_entropy)
+    let h = model.hidden(&inputs, None, None, None)?;
+    let h = h.reshape((b.b * b.t, ()))?;
+    let per_token = crate::lm::ops::head_cross_entropy(&h, model.wte(), &targets)?;
     let n = b.n_targets().max(1) as f64;
     (per_token * mask)?.sum_all()? / n
 }
@@ -441,7 +435,7 @@ pub fn train(
                 }
             }
             let scale = if cfg.clip > 0.0 {
-                clip_scale(&grads, cfg.clip).map_err(cerr)?.1
+                clip_scale(&grads, cfg.clip).map_err(cerr)?
             } else {
                 1.0
             };
@@ -590,10 +584,10 @@ fn fresh_model(
     Ok((tok, config, w))
 }
 
-/// Gradient clipping by global L2 norm: `(norm, scale)`, where `scale`
-/// (≤ 1) brings the norm to at most `max`; pass it to
-/// [`AdamW::step_scaled`] (the gradients are not rewritten).
-pub fn clip_scale(grads: &HashMap<String, Tensor>, max: f64) -> candle_core::Result<(f64, f64)> {
+/// Gradient clipping by global L2 norm: the factor (≤ 1) that brings the
+/// norm to at most `max`; pass it to [`AdamW::step_scaled`] (the gradients
+/// are not rewritten).
+pub fn clip_scale(grads: &HashMap<String, Tensor>, max: f64) -> candle_core::Result<f64> {
     // summed in name order, so the norm does not depend on hash order
     let mut names: Vec<&String> = grads.keys().collect();
     names.sort();
@@ -602,8 +596,7 @@ pub fn clip_scale(grads: &HashMap<String, Tensor>, max: f64) -> candle_core::Res
         sq += crate::lm::ops::sum_squares(&grads[n])?;
     }
     let norm = sq.sqrt();
-    let scale = if norm > max { max / (norm + 1e-6) } else { 1.0 };
-    Ok((norm, scale))
+    Ok(if norm > max { max / (norm + 1e-6) } else { 1.0 })
 }
 
 /// Mean validation loss (token-weighted).

@@ -112,7 +112,6 @@ impl Counts {
         };
         let b = text.as_bytes();
         let n = b.len();
-        let mut low = [0u8; 32];
         let mut own = Vec::new();
         let chunks = if doc.chunks.is_empty() && !text.is_empty() {
             // a Doc built by hand, without its chunks
@@ -146,16 +145,9 @@ impl Counts {
                     _ => (&cb[..0], None),
                 }
             };
-            if !body.is_empty() && body.len() <= low.len() {
+            if !body.is_empty() {
                 self.words += 1;
-                self.syllables += if body.len() <= 16 {
-                    syl.count_ascii_letters(&b[start..], body.len())
-                } else {
-                    for (k, &c) in body.iter().enumerate() {
-                        low[k] = c.to_ascii_lowercase();
-                    }
-                    syl.count(std::str::from_utf8(&low[..body.len()]).expect("ASCII"))
-                } as u64;
+                self.syllables += syl.count_ascii_letters(&b[start..], body.len()) as u64;
                 scan.step(body[0] as char, false, self);
                 if let Some(t) = tail {
                     scan.step(t as char, false, self);

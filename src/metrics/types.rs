@@ -34,17 +34,20 @@ fn key(s: &str) -> u128 {
 /// The key of a type's lowercased text (no allocation for short ASCII).
 fn lower_key(s: &str) -> u128 {
     let b = s.as_bytes();
-    if !b.iter().any(u8::is_ascii_uppercase) && s.is_ascii() {
+    if !s.is_ascii() {
+        return key(&s.to_lowercase());
+    }
+    if !b.iter().any(u8::is_ascii_uppercase) {
         return key(s);
     }
-    if s.is_ascii() && b.len() <= 64 {
+    if b.len() <= 64 {
         let mut buf = [0u8; 64];
         for (d, c) in buf.iter_mut().zip(b) {
             *d = c.to_ascii_lowercase();
         }
         return xxh3_128(&buf[..b.len()]);
     }
-    key(&s.to_lowercase())
+    xxh3_128(&b.to_ascii_lowercase())
 }
 
 impl Types {

@@ -140,13 +140,20 @@ impl Counter<'_> {
         self.cached(key, || self.syl.count(lower))
     }
 
-    /// Syllables of the word in the first `len` (1–16) bytes of `buf`, all
+    /// Syllables of the word in the first `len` (≥ 1) bytes of `buf`, all
     /// ASCII letters in any case (lowercased here), as [`Syllables::count`]
     /// of its lowercase form. `buf` may run on past the word (the rest of
-    /// the text), which makes the lookup one load.
+    /// the text), which makes the lookup of a word of up to 16 letters one
+    /// load; longer ones skip the cache.
     #[inline]
     pub fn count_ascii_letters(&mut self, buf: &[u8], len: usize) -> u32 {
-        debug_assert!((1..=16).contains(&len) && buf[..len].iter().all(u8::is_ascii_alphabetic));
+        debug_assert!(len >= 1 && buf[..len].iter().all(u8::is_ascii_alphabetic));
+        if len > 16 {
+            let w = buf[..len].to_ascii_lowercase();
+            return self
+                .syl
+                .count(std::str::from_utf8(&w).expect("ASCII letters"));
+        }
         // ASCII letters lowercase by setting bit 5 of every byte
         let key =
             Dict::pack_prefix(buf, len) | (u128::from_le_bytes([0x20; 16]) >> (8 * (16 - len)));

@@ -74,13 +74,6 @@ pub fn chunks_into(text: &str, out: &mut Vec<Chunk>) {
             any |= cl;
             pos += 1;
         }
-        let (ascii, alnum, any_alpha, alpha, alpha_but_last) = (
-            any & C_HIGH == 0,
-            all & C_ALNUM != 0,
-            any & C_ALPHA != 0,
-            all & C_ALPHA != 0,
-            all_before & C_ALPHA != 0,
-        );
         let end = pos;
         let (len, newlines) = space_run(text, pos);
         pos += len;
@@ -91,11 +84,11 @@ pub fn chunks_into(text: &str, out: &mut Vec<Chunk>) {
             _ => Gap::Paragraph,
         };
         let flag = |on: bool, f: u8| if on { f } else { 0 };
-        let flags = flag(ascii, Chunk::ASCII)
-            | flag(alnum, Chunk::ALNUM)
-            | flag(any_alpha, Chunk::ANY_ALPHA)
-            | flag(alpha, Chunk::ALPHA)
-            | flag(alpha_but_last, Chunk::ALPHA_BUT_LAST);
+        let flags = flag(any & C_HIGH == 0, Chunk::ASCII)
+            | flag(all & C_ALNUM != 0, Chunk::ALNUM)
+            | flag(any & C_ALPHA != 0, Chunk::ANY_ALPHA)
+            | flag(all & C_ALPHA != 0, Chunk::ALPHA)
+            | flag(all_before & C_ALPHA != 0, Chunk::ALPHA_BUT_LAST);
         out.push(Chunk {
             start: start as u32,
             end: end as u32,

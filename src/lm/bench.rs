@@ -14,10 +14,11 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::lm::cerr;
-use crate::lm::data::{Batch, Example};
+use crate::lm::data::Example;
 use crate::lm::gpt2::{Config, Gpt2};
+use crate::lm::parallel::{auto_shards, Shards};
 use crate::lm::sample::generate_ids;
-use crate::lm::train::{batch_loss, clip_scale, AdamW, TrainConfig};
+use crate::lm::train::{clip_scale, AdamW, TrainConfig};
 use crate::lm::Sampling;
 
 /// One measured shape.
@@ -48,9 +49,11 @@ fn random_ids(n: usize, vocab: usize, seed: u64) -> Vec<u32> {
     (0..n).map(|_| r.random_range(0..vocab as u32)).collect()
 }
 
-/// Tokens/s of AdamW training steps at `[batch, seq]`.
+/// Tokens/s of AdamW training steps at `[batch, seq]`, with the trainer's
+/// data-parallel shards ([`auto_shards`]).
 pub fn time_train(cfg: &Config, batch: usize, seq: usize, steps: usize) -> Result<f64> {
     let dev = Device::Cpu;
+    let shards = Shards::new(auto_shards(cfg.n_params(), batch)).map_err(cerr)?;
     let w = cfg.init(0, &dev).map_err(cerr)?;
     let params: Vec<(String, Var)> = cfg
         .params()
@@ -70,13 +73,14 @@ pub fn time_train(cfg: &Config, batch: usize, seq: usize, steps: usize) -> Resul
         })
         .collect();
     let refs: Vec<&Example> = ex.iter().collect();
-    let b = Batch::new(&refs, 0);
     let mut step = || -> Result<()> {
-        let loss = batch_loss(&model, &b, &dev).map_err(cerr)?;
-        let g = loss.backward().map_err(cerr)?;
+        let (_, g) = shards
+            .loss_and_grads(&model, &params, &refs, 0, 1.0, &dev)
+            .map_err(cerr)?;
         let grads: HashMap<String, Tensor> = params
             .iter()
-            .filter_map(|(n, p)| g.get(p.as_tensor()).map(|t| (n.clone(), t.detach())))
+            .zip(g)
+            .filter_map(|((n, _), t)| t.map(|t| (n.clone(), t)))
             .collect();
         let scale = clip_scale(&grads, 1.0).map_err(cerr)?;
         opt.step_scaled(&params, &grads, 5e-4, scale).map_err(cerr)

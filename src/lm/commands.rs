@@ -88,6 +88,10 @@ pub struct TrainArgs {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Data-parallel shards per micro-batch (0: one per core for models
+    /// up to 32 M parameters, else 1; a resumed run keeps its own).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub shards: usize,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -125,6 +129,7 @@ impl TrainArgs {
             loss: self.loss,
             seed: self.seed,
             checkpoint_every: self.checkpoint_every,
+            shards: self.shards,
             ..TrainConfig::default()
         }
     }

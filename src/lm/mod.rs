@@ -3,7 +3,7 @@
 //! The stages, in order: [`tokenizer`] (byte-level BPE with the study's
 //! special tokens) → [`data`] (COST records → training text → ids, split,
 //! batches) → [`gpt2`] (the model, one file) → [`train`] (the loop, one
-//! file) → [`model_dir`] (Hugging Face folder layout) → [`sample`] (KV-cache
+//! file, its gradients from [`parallel`] shards) → [`model_dir`] (Hugging Face folder layout) → [`sample`] (KV-cache
 //! sampling, the [`sample::Planner`], with optional [`grounding`]) → [`commands`] (`train`, `plan`).
 //!
 //! [`Generator`] is the seam that `plan`, `evaluate --model` and `serve`
@@ -18,6 +18,7 @@ pub mod gpt2;
 pub mod grounding;
 pub mod model_dir;
 pub mod ops;
+pub mod parallel;
 pub mod sample;
 pub mod tokenizer;
 pub mod train;

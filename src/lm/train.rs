@@ -21,6 +21,7 @@ use crate::cost::Dataset;
 use crate::error::{Error, Result};
 use crate::lm::data::{self, Batch, Example, LossOn};
 use crate::lm::gpt2::{Config, Gpt2};
+use crate::lm::parallel::Shards;
 use crate::lm::tokenizer::Bpe;
 use crate::lm::{cerr, model_dir};
 
@@ -75,6 +76,15 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Checkpoint every N optimizer steps (0 = only at the end).
     pub checkpoint_every: usize,
+    /// Data-parallel shards per micro-batch (see [`crate::lm::parallel`]);
+    /// 0 = one per core, at most one per example. The resolved number is
+    /// saved, and a resumed run keeps it (it changes the float sums).
+    #[serde(default = "one")]
+    pub shards: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for TrainConfig {
@@ -104,6 +114,7 @@ impl Default for TrainConfig {
             val_frac: 0.02,
             seed: 42,
             checkpoint_every: 500,
+            shards: 0,
         }
     }
 }
@@ -258,18 +269,11 @@ pub struct RunState {
     pub tokens: usize,
 }
 
-/// Masked mean cross-entropy of a batch, and its token count.
+/// Masked mean cross-entropy of a batch (the LM head and the loss are one
+/// op: on CPU the logits never enter the autograd graph, see
+/// `ops::head_cross_entropy`).
 pub fn batch_loss(model: &Gpt2, b: &Batch, dev: &Device) -> candle_core::Result<Tensor> {
-    let inputs = Tensor::from_vec(b.inputs.clone(), (b.b, b.t), dev)?;
-    let targets = Tensor::from_vec(b.targets.clone(), b.b * b.t, dev)?;
-    let mask = Tensor::from_vec(b.mask.clone(), b.b * b.t, dev)?;
-    // the LM head and the loss in one op: on CPU the logits never enter
-    // the autograd graph (see ops::head_cross_entropy)
-    let h = model.hidden(&inputs, None, None, None)?;
-    let h = h.reshape((b.b * b.t, ()))?;
-    let per_token = crate::lm::ops::head_cross_entropy(&h, model.wte(), &targets)?;
-    let n = b.n_targets().max(1) as f64;
-    (per_token * mask)?.sum_all()? / n
+    crate::lm::parallel::summed_loss(model, b, b.n_targets().max(1) as f64, dev)
 }
 
 /// Train; returns the final validation loss.
@@ -283,6 +287,7 @@ pub fn train(
     let dev = Device::Cpu;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let pointer = out.join("checkpoint.json");
+    let mut cfg = cfg.clone();
     let resuming = resume && pointer.exists();
     if resume && !resuming {
         eprintln!(
@@ -296,10 +301,20 @@ pub fn train(
             out.display()
         )));
     }
+    // Shards: the saved number on resume, else one per core (before any
+    // candle operation: see `parallel::Shards::new`).
+    if cfg.shards == 0 {
+        cfg.shards = if resuming {
+            crate::output::read_json::<TrainConfig>(&out.join("train_config.json"))?.shards
+        } else {
+            crate::lm::parallel::auto_shards(planned_params(&cfg)?, cfg.batch_size)
+        };
+    }
+    let shards = Shards::new(cfg.shards).map_err(cerr)?;
     // Tokenizer and model shape: fixed at the start of a run, reread on resume.
     let (tok, config, mut weights) = if resuming {
         let saved: TrainConfig = crate::output::read_json(&out.join("train_config.json"))?;
-        if saved != *cfg {
+        if saved != cfg {
             return Err(Error::Usage(format!(
                 "--resume with different settings than the run in {} (see its train_config.json)",
                 out.display()
@@ -309,14 +324,14 @@ pub fn train(
         let config: Config = model_dir::load_config(out)?;
         (tok, config, None)
     } else {
-        let (tok, config, weights) = fresh_model(ds, cfg, &dev)?;
+        let (tok, config, weights) = fresh_model(ds, &cfg, &dev)?;
         tok.save(&out.join("tokenizer.json"))?;
         model_dir::write_config(&out.join("config.json"), &config)?;
         crate::output::write_json(
             &out.join(crate::lm::sample::OBJECTS_FILE),
             &object_vocabulary(ds),
         )?;
-        crate::output::write_json(&out.join("train_config.json"), cfg)?;
+        crate::output::write_json(&out.join("train_config.json"), &cfg)?;
         (tok, config, Some(weights))
     };
     let max_len = cfg.max_len.min(config.n_positions);
@@ -364,7 +379,7 @@ pub fn train(
         .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
         .collect();
     let model = Gpt2::from_tensors(config.clone(), &tensors).map_err(cerr)?;
-    let mut opt = AdamW::new(&params, cfg).map_err(cerr)?;
+    let mut opt = AdamW::new(&params, &cfg).map_err(cerr)?;
     if let Some(st) = &opt_state {
         opt.load_state(st, state.step)?;
     }
@@ -405,10 +420,15 @@ pub fn train(
             let mut loss_sum = 0.0;
             for mb in &batches[bi..group_end] {
                 let ex: Vec<&Example> = mb.iter().map(|&i| &examples[i]).collect();
-                let b = Batch::new(&ex, tok.pad);
-                tokens_seen += b.b * b.t;
-                let loss = batch_loss(&model, &b, &dev).map_err(cerr)?;
-                let lv = loss.to_scalar::<f32>().map_err(cerr)? as f64;
+                tokens_seen += ex.len()
+                    * ex.iter()
+                        .map(|e| e.ids.len().saturating_sub(1))
+                        .max()
+                        .unwrap_or(0)
+                        .max(1);
+                let (lv, g) = shards
+                    .loss_and_grads(&model, &params, &ex, tok.pad, 1.0 / n_micro as f64, &dev)
+                    .map_err(cerr)?;
                 if !lv.is_finite() {
                     bar.abandon();
                     return Err(Error::Other(format!(
@@ -418,14 +438,8 @@ pub fn train(
                     )));
                 }
                 loss_sum += lv;
-                let loss = (loss / n_micro as f64).map_err(cerr)?;
-                let g = loss.backward().map_err(cerr)?;
-                for (n, p) in &params {
-                    if let Some(gt) = g.get(p.as_tensor()) {
-                        // A variable's gradient can still carry the forward
-                        // graph (candle detaches only inner nodes): detach,
-                        // or each step would keep the last one alive.
-                        let gt = gt.detach();
+                for ((n, _), gt) in params.iter().zip(g) {
+                    if let Some(gt) = gt {
                         let acc = match grads.remove(n) {
                             Some(a) => (a + gt).map_err(cerr)?,
                             None => gt,
@@ -447,7 +461,15 @@ pub fn train(
             let epoch_done = bi >= batches.len();
             let end = state.step >= total;
             let val = if epoch_done || end {
-                let v = eval_loss(&model, &examples, &val_idx, cfg.batch_size, tok.pad, &dev)?;
+                let v = eval_loss(
+                    &model,
+                    &shards,
+                    &examples,
+                    &val_idx,
+                    cfg.batch_size,
+                    tok.pad,
+                    &dev,
+                )?;
                 last_val = v;
                 Some(v)
             } else {
@@ -519,6 +541,27 @@ pub fn object_vocabulary(ds: &Dataset) -> Vec<String> {
         set.extend(r.objects_on_table.iter().cloned());
     }
     set.into_iter().collect()
+}
+
+/// The parameter count of the model a fresh run will build, from the
+/// settings alone (the vocabulary of a BPE still to be trained taken at its
+/// asked size): enough to choose the shard count before any tensor exists.
+fn planned_params(cfg: &TrainConfig) -> Result<usize> {
+    if let Some(init) = &cfg.init {
+        return Ok(model_dir::load_config(init)?.n_params());
+    }
+    let vocab = if cfg.train_tokenizer {
+        cfg.vocab_size
+    } else {
+        50_260
+    };
+    let size = cfg.size.as_deref().unwrap_or("tiny");
+    let mut c = Config::named(size, vocab)
+        .ok_or_else(|| Error::Usage(format!("unknown --size `{size}` (tiny, small, medium)")))?;
+    c.n_embd = cfg.n_embd.unwrap_or(c.n_embd);
+    c.n_layer = cfg.n_layer.unwrap_or(c.n_layer);
+    c.n_positions = cfg.n_positions.unwrap_or(c.n_positions);
+    Ok(c.n_params())
 }
 
 fn fresh_model(
@@ -602,6 +645,7 @@ pub fn clip_scale(grads: &HashMap<String, Tensor>, max: f64) -> candle_core::Res
 /// Mean validation loss (token-weighted).
 fn eval_loss(
     model: &Gpt2,
+    shards: &Shards,
     examples: &[Example],
     idx: &[usize],
     bs: usize,
@@ -614,12 +658,8 @@ fn eval_loss(
     let (mut sum, mut n) = (0.0, 0usize);
     for chunk in idx.chunks(bs.max(1)) {
         let ex: Vec<&Example> = chunk.iter().map(|&i| &examples[i]).collect();
-        let b = Batch::new(&ex, pad);
-        let k = b.n_targets();
-        let l = batch_loss(model, &b, dev)
-            .and_then(|l| l.detach().to_scalar::<f32>())
-            .map_err(cerr)? as f64;
-        sum += l * k as f64;
+        let (l, k) = shards.loss_sum(model, &ex, pad, dev).map_err(cerr)?;
+        sum += l;
         n += k;
     }
     Ok(sum / n.max(1) as f64)

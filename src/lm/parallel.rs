@@ -1,0 +1,259 @@
+//! Data-parallel gradients on CPU.
+//!
+//! A small GPT-2 (the planners corplex trains) spends most of a training
+//! step in operations too small to split well over cores: each parallel
+//! kernel pays a fork and a join, and the other cores wait in between. So
+//! a micro-batch is split by rows into one shard per worker instead; each
+//! worker runs the forward and backward pass of its shard on its own core
+//! with single-threaded kernels, and the shards' gradients are summed in
+//! shard order. On this project's 2-core machine that makes a `tiny` step
+//! about 1.5× faster than splitting every kernel.
+//!
+//! The result does not depend on timing: the shards are fixed by the
+//! rows' order, each shard's arithmetic runs on one thread, and the sums
+//! are taken in a fixed order. It does depend on the number of workers
+//! (floating-point sums in another grouping), which a run therefore
+//! records in its settings.
+//!
+//! Single-threaded kernels are chosen through the environment, which is
+//! how candle is told: `RAYON_NUM_THREADS=1` (read by candle's matmul on
+//! every call) while shards run, and `CANDLE_NUM_THREADS=1` (read once,
+//! when candle's element-wise pool starts). [`Shards::new`] sets both
+//! before any worker exists and [`Drop`] restores the first.
+
+use candle_core::{Device, Tensor, Var};
+
+use crate::lm::data::{Batch, Example};
+use crate::lm::gpt2::Gpt2;
+
+/// Parameters above which a model is trained unsharded: its kernels are
+/// large enough to split well over cores, and summing shard gradients
+/// would cost a pass over every parameter (`small`, 124 M, trains 30 %
+/// slower sharded on 2 cores; `tiny`, 11.5 M with GPT-2's vocabulary, 10 %
+/// faster, and the 2 M planners twice as fast).
+pub const SHARD_MAX_PARAMS: usize = 32_000_000;
+
+/// The default shard count: one per core (at most one per example) for
+/// models up to [`SHARD_MAX_PARAMS`], else 1.
+pub fn auto_shards(n_params: usize, rows: usize) -> usize {
+    if n_params > SHARD_MAX_PARAMS {
+        1
+    } else {
+        rayon::current_num_threads().min(rows).max(1)
+    }
+}
+
+/// Rows of a micro-batch per shard: dealt round-robin, so that shards of
+/// length-sorted rows get about the same number of tokens.
+pub fn shard_rows(n_rows: usize, workers: usize) -> Vec<Vec<usize>> {
+    let w = workers.clamp(1, n_rows.max(1));
+    let mut out = vec![Vec::new(); w];
+    for r in 0..n_rows {
+        out[r % w].push(r);
+    }
+    out
+}
+
+/// Per-token loss sum of a batch's counted targets, divided by `denom`.
+pub fn summed_loss(
+    model: &Gpt2,
+    b: &Batch,
+    denom: f64,
+    dev: &Device,
+) -> candle_core::Result<Tensor> {
+    let inputs = Tensor::from_vec(b.inputs.clone(), (b.b, b.t), dev)?;
+    let targets = Tensor::from_vec(b.targets.clone(), b.b * b.t, dev)?;
+    let mask = Tensor::from_vec(b.mask.clone(), b.b * b.t, dev)?;
+    let h = model.hidden(&inputs, None, None, None)?;
+    let h = h.reshape((b.b * b.t, ()))?;
+    let per_token = crate::lm::ops::head_cross_entropy(&h, model.wte(), &targets)?;
+    (per_token * mask)?.sum_all()? / denom
+}
+
+/// Loss and detached parameter gradients of one shard.
+fn shard_grads(
+    model: &Gpt2,
+    params: &[(String, Var)],
+    b: &Batch,
+    denom: f64,
+    weight: f64,
+    dev: &Device,
+) -> candle_core::Result<(f64, Vec<Option<Tensor>>)> {
+    let loss = summed_loss(model, b, denom, dev)?;
+    let lv = loss.to_scalar::<f32>()? as f64;
+    let g = (loss * weight)?.backward()?;
+    // A variable's gradient can still carry the forward graph (candle
+    // detaches only inner nodes): detach, or it would keep it alive.
+    let grads = params
+        .iter()
+        .map(|(_, p)| g.get(p.as_tensor()).map(Tensor::detach))
+        .collect();
+    Ok((lv, grads))
+}
+
+/// The workers of data-parallel training.
+pub struct Shards {
+    pools: Vec<rayon::ThreadPool>,
+    saved_rayon_env: Option<Option<std::ffi::OsString>>,
+}
+
+impl std::fmt::Debug for Shards {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Shards")
+            .field("workers", &self.pools.len())
+            .finish()
+    }
+}
+
+impl Shards {
+    /// `workers` shards per micro-batch (1: no sharding; every kernel is
+    /// split over the global thread pool as usual). Call before the first
+    /// candle operation of the process when `workers > 1`, so that candle's
+    /// element-wise pool starts single-threaded.
+    pub fn new(workers: usize) -> candle_core::Result<Shards> {
+        let workers = workers.max(1);
+        if workers == 1 {
+            return Ok(Shards {
+                pools: Vec::new(),
+                saved_rayon_env: None,
+            });
+        }
+        // The global pool keeps its size: start it before the variable changes.
+        let _ = rayon::current_num_threads();
+        let saved = std::env::var_os("RAYON_NUM_THREADS");
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+        if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+            std::env::set_var("CANDLE_NUM_THREADS", "1");
+        }
+        let pools = (0..workers)
+            .map(|i| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(1)
+                    .thread_name(move |_| format!("corplex-shard-{i}"))
+                    .build()
+                    .map_err(|e| candle_core::Error::Msg(format!("worker thread: {e}")))
+            })
+            .collect::<candle_core::Result<_>>()?;
+        Ok(Shards {
+            pools,
+            saved_rayon_env: Some(saved),
+        })
+    }
+
+    /// Number of shards a micro-batch is split into (at most).
+    pub fn workers(&self) -> usize {
+        self.pools.len().max(1)
+    }
+
+    /// Run `f` on each shard of `ex` (each on its own worker, or inline
+    /// with one worker), results in shard order.
+    fn each_shard<T: Send>(
+        &self,
+        ex: &[&Example],
+        pad: u32,
+        f: impl Fn(&Batch) -> candle_core::Result<T> + Sync,
+    ) -> Vec<candle_core::Result<T>> {
+        let shards = shard_rows(ex.len(), self.workers());
+        let batches: Vec<Batch> = shards
+            .iter()
+            .map(|rows| {
+                let part: Vec<&Example> = rows.iter().map(|&r| ex[r]).collect();
+                Batch::new(&part, pad)
+            })
+            .collect();
+        if batches.len() == 1 {
+            return vec![f(&batches[0])];
+        }
+        let f = &f;
+        std::thread::scope(|s| {
+            let handles: Vec<_> = batches
+                .iter()
+                .zip(&self.pools)
+                .map(|(b, pool)| s.spawn(move || pool.install(|| f(b))))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(candle_core::Error::Msg("a training worker panicked".into()))
+                    })
+                })
+                .collect()
+        })
+    }
+
+    /// Mean loss over the counted targets of `ex` and the gradients of
+    /// `weight ×` that loss, one entry per parameter (`None`: no gradient).
+    pub fn loss_and_grads(
+        &self,
+        model: &Gpt2,
+        params: &[(String, Var)],
+        ex: &[&Example],
+        pad: u32,
+        weight: f64,
+        dev: &Device,
+    ) -> candle_core::Result<(f64, Vec<Option<Tensor>>)> {
+        let denom = Batch::new(ex, pad).n_targets().max(1) as f64;
+        let mut loss = 0.0;
+        let mut sum: Vec<Option<Tensor>> = vec![None; params.len()];
+        for r in self.each_shard(ex, pad, |b| {
+            shard_grads(model, params, b, denom, weight, dev)
+        }) {
+            let (l, grads) = r?;
+            loss += l;
+            for (acc, g) in sum.iter_mut().zip(grads) {
+                *acc = match (acc.take(), g) {
+                    (Some(a), Some(g)) => Some((a + g)?),
+                    (a, g) => a.or(g),
+                };
+            }
+        }
+        Ok((loss, sum))
+    }
+
+    /// Summed per-token loss over the counted targets of `ex` and their
+    /// number (no gradients).
+    pub fn loss_sum(
+        &self,
+        model: &Gpt2,
+        ex: &[&Example],
+        pad: u32,
+        dev: &Device,
+    ) -> candle_core::Result<(f64, usize)> {
+        let mut out = (0.0, 0);
+        for r in self.each_shard(ex, pad, |b| {
+            let l = summed_loss(model, b, 1.0, dev)?
+                .detach()
+                .to_scalar::<f32>()?;
+            Ok((l as f64, b.n_targets()))
+        }) {
+            let (l, n) = r?;
+            out.0 += l;
+            out.1 += n;
+        }
+        Ok(out)
+    }
+}
+
+impl Drop for Shards {
+    fn drop(&mut self) {
+        match self.saved_rayon_env.take() {
+            Some(Some(v)) => std::env::set_var("RAYON_NUM_THREADS", v),
+            Some(None) => std::env::remove_var("RAYON_NUM_THREADS"),
+            None => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_are_dealt_round_robin() {
+        assert_eq!(shard_rows(5, 2), vec![vec![0, 2, 4], vec![1, 3]]);
+        assert_eq!(shard_rows(2, 4), vec![vec![0], vec![1]]);
+        assert_eq!(shard_rows(3, 1), vec![vec![0, 1, 2]]);
+        assert_eq!(shard_rows(0, 2), vec![Vec::<usize>::new()]);
+    }
+}

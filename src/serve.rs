@@ -1106,7 +1106,7 @@ pub fn run(a: &ServeArgs) -> Result<()> {
     }
     let (gen, name): (Arc<dyn Generator>, String) = match &a.model {
         Some(dir) => (
-            Arc::from(crate::lm::load_generator(dir)?),
+            Arc::from(crate::world::load_planner(dir)?),
             dir.file_name().map_or("corplex-planner".into(), |n| {
                 n.to_string_lossy().into_owned()
             }),

@@ -9,7 +9,6 @@ use serde::{Deserialize, Serialize};
 use crate::cost::{parse_plan, prompt_text, Dataset, Step};
 use crate::error::{Error, Location, Result};
 use crate::lm::data::LossOn;
-use crate::lm::sample::Planner;
 use crate::lm::train::{train, TrainConfig};
 use crate::lm::{Generator, Sampling};
 
@@ -302,7 +301,7 @@ pub fn plan_many(
 /// Run `corplex plan`.
 pub fn run_plan(args: &PlanArgs) -> Result<()> {
     crate::cli::set_threads(args.threads);
-    let planner = Planner::load(&args.model)?;
+    let planner = crate::world::load_planner(&args.model)?;
     let inputs: Vec<(Vec<String>, String)> = match &args.batch {
         Some(path) => read_batch(path)?,
         None => vec![(
@@ -310,7 +309,7 @@ pub fn run_plan(args: &PlanArgs) -> Result<()> {
             args.command.clone().unwrap_or_default(),
         )],
     };
-    let outs = plan_many(&planner, &inputs, &args.sampling.sampling())?;
+    let outs = plan_many(planner.as_ref(), &inputs, &args.sampling.sampling())?;
     for o in &outs {
         if args.json || args.batch.is_some() {
             println!("{}", serde_json::to_string(o).expect("json"));

@@ -11,6 +11,11 @@
 //!   next word must continue one of them (after `red` on a table holding a
 //!   red cube and a red star block: `cube` or `star`, then `block`).
 //!
+//! - where a domain knows its actions ([`Affordance`]: the tabletop world
+//!   simulates the plan so far), a mention must also name an object the
+//!   step can legally act on: not a bowl or a covered block for `PICK`, the
+//!   held object after `PLACE the`, not the held object as where it goes.
+//!
 //! This is the grounding of Grounded Decoding (Huang et al., NeurIPS 2023,
 //! arXiv:2303.00855) reduced to its symbolic core: the model still chooses
 //! which object, in which order and where; the mask only removes
@@ -19,6 +24,7 @@
 //! on the pieces it writes as word starts only.
 
 use std::collections::{BTreeSet, HashSet};
+use std::sync::Arc;
 
 use crate::error::Result;
 use crate::lm::tokenizer::Bpe;
@@ -67,12 +73,47 @@ impl TokenWords {
     }
 }
 
+/// A mention of a table object that a plan is writing, as a domain's
+/// affordances see it (see [`Affordance`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Mention {
+    /// Indices into the prompt's table objects that the mention may name.
+    pub allowed: Vec<usize>,
+    /// The mention's words written so far (lowercase).
+    pub said: Vec<String>,
+    /// Whether the mention must be an object from its first word (after
+    /// `in the`, a region may follow instead: then only a mention already
+    /// begun is held to `allowed`).
+    pub object_only: bool,
+}
+
+/// What a domain knows about the actions a plan may take next: given the
+/// plan written so far, which table objects the mention being written may
+/// name (a world simulator's legality, e.g. no picking what is held or
+/// fixed, no placing an object on itself). `None`: no opinion, and the
+/// table-only grounding applies.
+pub trait Affordance: Send + Sync {
+    /// The mention `generated` ends in, if the domain restricts it.
+    fn mention(&self, generated: &str) -> Option<Mention>;
+}
+
 /// The grounding constraint of one prompt.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct Grounding {
     names: Vec<Vec<String>>,
     banned: Vec<u32>,
     longest: usize,
+    affordance: Option<Arc<dyn Affordance>>,
+}
+
+impl std::fmt::Debug for Grounding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Grounding")
+            .field("names", &self.names)
+            .field("banned", &self.banned.len())
+            .field("affordance", &self.affordance.is_some())
+            .finish()
+    }
 }
 
 impl Grounding {
@@ -80,12 +121,13 @@ impl Grounding {
     /// `universe` (may be empty: then only mentions already begun are
     /// completed to table objects).
     pub fn new(objects: &[String], universe: &[String], words: &TokenWords) -> Grounding {
-        let names: Vec<Vec<String>> = objects
+        // one entry per object (indices are the affordances'), empty
+        // names never match
+        let names: Vec<Vec<String>> = objects.iter().map(|o| name_words(o)).collect();
+        let table_firsts: HashSet<&str> = names
             .iter()
-            .map(|o| name_words(o))
-            .filter(|w| !w.is_empty())
+            .filter_map(|n| n.first().map(String::as_str))
             .collect();
-        let table_firsts: HashSet<&str> = names.iter().map(|n| n[0].as_str()).collect();
         let absent_firsts: BTreeSet<String> = universe
             .iter()
             .map(|o| name_words(o))
@@ -104,7 +146,38 @@ impl Grounding {
             names,
             banned,
             longest,
+            affordance: None,
         }
+    }
+
+    /// Also hold mentions to a domain's affordances (the indices it
+    /// returns are into the `objects` given to [`Grounding::new`]).
+    pub fn with_affordance(mut self, a: Option<Arc<dyn Affordance>>) -> Grounding {
+        self.affordance = a;
+        self
+    }
+
+    /// The next words the domain allows, when it has an opinion.
+    fn afforded(&self, generated: &str) -> Option<HashSet<String>> {
+        let m = self.affordance.as_ref()?.mention(generated)?;
+        if m.said.is_empty() && !m.object_only {
+            return None;
+        }
+        let k = m.said.len();
+        let mut next = HashSet::new();
+        let allowed = m.allowed.iter().filter_map(|&i| self.names.get(i));
+        for n in allowed.filter(|n| !n.is_empty()) {
+            if n.len() >= k && n[..k] == m.said[..] {
+                match n.get(k) {
+                    Some(w) => {
+                        next.insert(w.clone());
+                    }
+                    // a whole allowed name: the mention may end here
+                    None => return None,
+                }
+            }
+        }
+        (!next.is_empty()).then_some(next)
     }
 
     /// Mask `logits` (−∞ on forbidden ids) for the next token after
@@ -115,7 +188,10 @@ impl Grounding {
                 *l = f32::NEG_INFINITY;
             }
         }
-        let Some(next) = self.continuations(generated) else {
+        let Some(next) = self
+            .afforded(generated)
+            .or_else(|| self.continuations(generated))
+        else {
             return;
         };
         let ok = |i: usize| {
@@ -166,7 +242,7 @@ impl Grounding {
             let said = &tail[tail.len() - k..];
             let mut next = HashSet::new();
             let mut complete = false;
-            for n in &self.names {
+            for n in self.names.iter().filter(|n| !n.is_empty()) {
                 if n.len() >= k && n[..k] == *said {
                     match n.get(k) {
                         Some(w) => {

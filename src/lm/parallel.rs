@@ -248,6 +248,89 @@ impl Drop for Shards {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lm::gpt2::Config;
+
+    fn setup() -> (Gpt2, Vec<(String, Var)>, Vec<Example>) {
+        let cfg = Config {
+            vocab_size: 61,
+            n_positions: 32,
+            n_embd: 24,
+            n_layer: 2,
+            n_head: 3,
+            layer_norm_epsilon: 1e-5,
+            n_inner: None,
+        };
+        let dev = Device::Cpu;
+        let w = cfg.init(3, &dev).unwrap();
+        let params: Vec<(String, Var)> = cfg
+            .params()
+            .into_iter()
+            .map(|(n, _)| (n.clone(), Var::from_tensor(&w[&n]).unwrap()))
+            .collect();
+        let t: std::collections::HashMap<String, Tensor> = params
+            .iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+            .collect();
+        let model = Gpt2::from_tensors(cfg, &t).unwrap();
+        // Ragged rows with prompts masked: shards pad differently.
+        let ex = (0..5u32)
+            .map(|r| Example {
+                ids: (0..(9 + 3 * r)).map(|i| (i * 7 + r * 11) % 61).collect(),
+                loss_from: (r % 3) as usize,
+            })
+            .collect();
+        (model, params, ex)
+    }
+
+    #[test]
+    fn sharded_gradients_match_the_whole_batch_and_repeat_exactly() {
+        let (model, params, ex) = setup();
+        let refs: Vec<&Example> = ex.iter().collect();
+        let dev = Device::Cpu;
+        let run = |workers: usize| {
+            Shards::new(workers)
+                .unwrap()
+                .loss_and_grads(&model, &params, &refs, 0, 0.5, &dev)
+                .unwrap()
+        };
+        let (l1, g1) = run(1);
+        for workers in [2, 3] {
+            let (l, g) = run(workers);
+            assert!((l - l1).abs() < 1e-5, "loss {l} vs {l1}");
+            for ((n, _), (a, b)) in params.iter().zip(g1.iter().zip(&g)) {
+                let (a, b) = (a.as_ref().unwrap(), b.as_ref().unwrap());
+                let d = (a - b).unwrap().abs().unwrap().max_all().unwrap();
+                let m = a.abs().unwrap().max_all().unwrap();
+                let (d, m) = (d.to_scalar::<f32>().unwrap(), m.to_scalar::<f32>().unwrap());
+                assert!(
+                    d <= 1e-5 * m.max(1.0),
+                    "{n}: {d} (max {m}), {workers} shards"
+                );
+            }
+            // the same shards give bit-identical gradients
+            let (l2, g2) = run(workers);
+            assert_eq!(l2.to_bits(), l.to_bits());
+            for (a, b) in g.iter().zip(&g2) {
+                let (a, b) = (a.as_ref().unwrap(), b.as_ref().unwrap());
+                assert_eq!(
+                    a.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                    b.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+                );
+            }
+        }
+        // validation sums agree too
+        let (s1, n1) = Shards::new(1)
+            .unwrap()
+            .loss_sum(&model, &refs, 0, &dev)
+            .unwrap();
+        let (s2, n2) = Shards::new(2)
+            .unwrap()
+            .loss_sum(&model, &refs, 0, &dev)
+            .unwrap();
+        assert_eq!(n1, n2);
+        assert!((s1 - s2).abs() < 1e-4 * s1.abs(), "{s1} vs {s2}");
+        assert!((l1 - s1 / n1 as f64).abs() < 1e-5, "{l1} vs {s1}/{n1}");
+    }
 
     #[test]
     fn rows_are_dealt_round_robin() {

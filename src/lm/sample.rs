@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::lm::api::{FinishReason, Generation, Generator, Sampling};
 use crate::lm::cerr;
 use crate::lm::gpt2::{Gpt2, KvCache};
-use crate::lm::grounding::{Grounding, TokenWords};
+use crate::lm::grounding::{Affordance, Grounding, TokenWords};
 use crate::lm::model_dir;
 use crate::lm::tokenizer::Bpe;
 
@@ -223,8 +223,14 @@ pub struct Planner {
     /// Every object name of the training data (`objects.json`, when the
     /// folder has one): what grounded decoding knows to be an object.
     pub universe: Vec<String>,
+    /// A domain's affordances for grounded decoding, made per prompt table
+    /// (the tabletop world's: [`crate::world::load_planner`]).
+    pub affordances: Option<AffordanceFn>,
     words: std::sync::OnceLock<TokenWords>,
 }
+
+/// Builds the affordances of a prompt's table (`None`: not this domain).
+pub type AffordanceFn = fn(&[String]) -> Option<std::sync::Arc<dyn Affordance>>;
 
 impl Planner {
     /// Load `config.json`, `model.safetensors`, the tokenizer and (if
@@ -244,6 +250,7 @@ impl Planner {
             device,
             max_batch: 16,
             universe,
+            affordances: None,
             words: std::sync::OnceLock::new(),
         })
     }
@@ -283,7 +290,8 @@ impl Generator for Planner {
                         let objects = crate::cost::parse_prompt(p)
                             .map(|(o, _)| o)
                             .unwrap_or_default();
-                        Grounding::new(&objects, &self.universe, words)
+                        let a = self.affordances.and_then(|f| f(&objects));
+                        Grounding::new(&objects, &self.universe, words).with_affordance(a)
                     })
                     .collect()
             });

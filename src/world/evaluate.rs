@@ -545,7 +545,7 @@ pub fn run(a: &EvaluateArgs) -> Result<()> {
     let outputs = match (&a.plans, &a.model) {
         (Some(p), _) => read_plans(p, ds.records.len())?,
         (None, Some(dir)) => {
-            let g = crate::lm::load_generator(dir)?;
+            let g = crate::world::load_planner(dir)?;
             let sampling = Sampling {
                 max_new_tokens: a.max_new_tokens,
                 grounded: a.grounded,

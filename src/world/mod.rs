@@ -7,9 +7,11 @@
 //! predicates and a reference planner), [`phrasing`] (how commands are worded
 //! and parsed back to goals), [`generate`] (the COST train/test dataset with
 //! plans proven by execution) and [`evaluate`] (scoring any planner's raw
-//! output). [`OracleGenerator`] serves the reference planner behind the
+//! output), with [`affordance`] (what a step may legally act on, for
+//! grounded decoding). [`OracleGenerator`] serves the reference planner behind the
 //! [`Generator`] seam (wiring and load tests of `serve`).
 
+pub mod affordance;
 pub mod evaluate;
 pub mod generate;
 pub mod objects;
@@ -30,6 +32,15 @@ pub use state::{Illegal, Pos, Region, StepFailure, Target, World};
 pub use task::{Family, Selector, Task};
 
 pub use crate::cost::{parse_prompt, parse_python_list};
+
+/// A trained planner folder as a [`Generator`] whose grounded decoding
+/// also follows the tabletop's affordances ([`affordance`]) on tabletop
+/// prompts.
+pub fn load_planner(dir: &std::path::Path) -> Result<Box<dyn Generator>> {
+    let mut p = crate::lm::sample::Planner::load(dir)?;
+    p.affordances = Some(affordance::for_table);
+    Ok(Box::new(p))
+}
 
 /// The objects of a table, when every name is a tabletop object and none
 /// repeats.

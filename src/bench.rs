@@ -163,7 +163,7 @@ fn spacy_peer(py: &Path, peers: &Path, name: &str, spec: &str) -> Result<(f64, f
 /// Run the benchmark and print a table.
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.peer == Peer::Torch {
-        crate::lm::bench::run(args.python.as_deref(), args.out.as_deref())?;
+        crate::lm::bench::run(args.python.as_deref(), args.out.as_deref(), args.repeat)?;
         return Ok(());
     }
     let specs = if args.specs.is_empty() {

@@ -14,16 +14,21 @@ fn main() {
 /// Keep freed memory in the heap instead of returning every large block to
 /// the kernel: candle allocates a fresh buffer per tensor op, and with
 /// glibc's defaults each one is a new `mmap` whose pages fault in again
-/// (a third of training time went to page faults before this).
+/// (a third of training time went to page faults before this). glibc caps
+/// `M_MMAP_THRESHOLD` at 32 MB (a larger value is refused), and a training
+/// step's logits are bigger than that, so `mmap` is turned off instead
+/// (`M_MMAP_MAX = 0`: every block comes from the heap, which keeps what is
+/// freed up to `M_TRIM_THRESHOLD`). `CORPLEX_MALLOC_DEFAULTS=1` keeps
+/// glibc's defaults.
 fn tune_allocator() {
     if std::env::var_os("CORPLEX_MALLOC_DEFAULTS").is_some() {
         return;
     }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only changes allocator thresholds; called once, first
+    // SAFETY: mallopt only changes allocator settings; called once, first
     // thing in main, before any other thread exists.
     unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_MMAP_MAX, 0);
         libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
     }
 }

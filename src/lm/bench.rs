@@ -139,7 +139,13 @@ fn peer(python: &Path, script: &Path, cfg: &Config, extra: &[String]) -> Result<
 }
 
 /// Run the LM benchmark; `python` is a Python with torch + transformers.
-pub fn run(python: Option<&Path>, out: Option<&Path>) -> Result<Vec<LmBenchRow>> {
+/// Each measurement is taken `repeat` times per side, the two sides
+/// alternating, and the best kept (highest tokens/s, lowest time to first
+/// token): a few steps of either side vary by tens of percent from run to
+/// run on a shared machine.
+pub fn run(python: Option<&Path>, out: Option<&Path>, repeat: usize) -> Result<Vec<LmBenchRow>> {
+    let repeat = repeat.max(1);
+    let best = |a: Option<f64>, b: f64| Some(a.map_or(b, |a| a.max(b)));
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/torch_lm_peer.py");
     let vocab = 50260;
     let tiny = Config::named("tiny", vocab).expect("tiny");
@@ -147,11 +153,12 @@ pub fn run(python: Option<&Path>, out: Option<&Path>) -> Result<Vec<LmBenchRow>>
     let mut rows = Vec::new();
     for (name, cfg, batch, seq, steps) in [("tiny", &tiny, 8, 128, 5), ("small", &small, 4, 64, 6)]
     {
-        eprintln!("corplex: timing training, {name} [{batch}×{seq}] …");
-        let ours = time_train(cfg, batch, seq, steps)?;
-        let theirs = match python {
-            Some(py) => Some(
-                peer(
+        eprintln!("corplex: timing training, {name} [{batch}×{seq}], {repeat} round(s) …");
+        let (mut ours, mut theirs) = (None, None);
+        for _ in 0..repeat {
+            ours = best(ours, time_train(cfg, batch, seq, steps)?);
+            if let Some(py) = python {
+                let v = peer(
                     py,
                     &script,
                     cfg,
@@ -167,10 +174,11 @@ pub fn run(python: Option<&Path>, out: Option<&Path>) -> Result<Vec<LmBenchRow>>
                     ],
                 )?["tokens_per_sec"]
                     .as_f64()
-                    .unwrap_or(f64::NAN),
-            ),
-            None => None,
-        };
+                    .unwrap_or(f64::NAN);
+                theirs = best(theirs, v);
+            }
+        }
+        let ours = ours.expect("one round");
         rows.push(LmBenchRow {
             mode: "train".into(),
             shape: name.into(),
@@ -184,25 +192,35 @@ pub fn run(python: Option<&Path>, out: Option<&Path>) -> Result<Vec<LmBenchRow>>
         });
     }
     let (prompt, new) = (48, 64);
-    eprintln!("corplex: timing generation, small …");
-    let (ttft, tps) = time_generate(&small, prompt, new)?;
-    let theirs = match python {
-        Some(py) => Some(peer(
-            py,
-            &script,
-            &small,
-            &[
-                "--mode".into(),
-                "generate".into(),
-                "--prompt".into(),
-                prompt.to_string(),
-                "--new-tokens".into(),
-                new.to_string(),
-            ],
-        )?),
-        None => None,
-    };
-    let ttps = theirs.as_ref().and_then(|v| v["tokens_per_sec"].as_f64());
+    eprintln!("corplex: timing generation, small, {repeat} round(s) …");
+    let (mut ttft, mut tps) = (f64::INFINITY, 0f64);
+    let (mut their_ttft, mut ttps): (Option<f64>, Option<f64>) = (None, None);
+    for _ in 0..repeat {
+        let (a, b) = time_generate(&small, prompt, new)?;
+        ttft = ttft.min(a);
+        tps = tps.max(b);
+        if let Some(py) = python {
+            let v = peer(
+                py,
+                &script,
+                &small,
+                &[
+                    "--mode".into(),
+                    "generate".into(),
+                    "--prompt".into(),
+                    prompt.to_string(),
+                    "--new-tokens".into(),
+                    new.to_string(),
+                ],
+            )?;
+            if let Some(t) = v["ttft_ms"].as_f64() {
+                their_ttft = Some(their_ttft.map_or(t, |x: f64| x.min(t)));
+            }
+            if let Some(t) = v["tokens_per_sec"].as_f64() {
+                ttps = best(ttps, t);
+            }
+        }
+    }
     rows.push(LmBenchRow {
         mode: "generate".into(),
         shape: "small".into(),
@@ -212,7 +230,7 @@ pub fn run(python: Option<&Path>, out: Option<&Path>) -> Result<Vec<LmBenchRow>>
         torch_tokens_per_sec: ttps,
         ratio: ttps.map(|t| tps / t),
         corplex_ttft_ms: Some(ttft),
-        torch_ttft_ms: theirs.as_ref().and_then(|v| v["ttft_ms"].as_f64()),
+        torch_ttft_ms: their_ttft,
     });
     for r in &rows {
         println!(

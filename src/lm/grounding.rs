@@ -313,4 +313,52 @@ mod tests {
         assert_eq!(allowed("é red"), vec![" cube", " CUBE", " star"]);
         assert_eq!(allowed("x—").len(), 9);
     }
+
+    /// Allows only table object 1 after "pick up the", any bowl-like
+    /// object after "in the" once begun.
+    struct OnlySecond;
+    impl Affordance for OnlySecond {
+        fn mention(&self, generated: &str) -> Option<Mention> {
+            let (prefix, object_only) = if generated.contains("pick up the") {
+                ("pick up the", true)
+            } else {
+                ("in the", false)
+            };
+            let said = generated.split_once(prefix)?.1;
+            Some(Mention {
+                allowed: vec![1],
+                said: said
+                    .split_whitespace()
+                    .map(str::to_ascii_lowercase)
+                    .collect(),
+                object_only,
+            })
+        }
+    }
+
+    #[test]
+    fn affordances_narrow_mentions_and_fall_back_when_silent() {
+        let tw = table(&[" red", " green", " cube", " star", " block", " top", "."]);
+        let objects = vec!["Red cube".to_string(), "Red star block".to_string()];
+        let g = Grounding::new(&objects, &[], &tw).with_affordance(Some(Arc::new(OnlySecond)));
+        let allowed = |text: &str| -> Vec<&str> {
+            let mut l = vec![0.0f32; tw.words.len()];
+            g.mask(text, &tw, &mut l);
+            (0..l.len())
+                .filter(|&i| l[i].is_finite())
+                .map(|i| tw.texts[i].as_str())
+                .collect()
+        };
+        // the mention must start as the allowed object does, and go on as it does
+        assert_eq!(allowed("pick up the"), vec![" red"]);
+        assert_eq!(allowed("pick up the red"), vec![" star"]);
+        assert_eq!(allowed("pick up the red star"), vec![" block"]);
+        // whole: free
+        assert_eq!(allowed("pick up the red star block").len(), 7);
+        // not object-only: free until begun; a region word matches nothing
+        // allowed, so the table grounding decides (free here)
+        assert_eq!(allowed("in the").len(), 7);
+        assert_eq!(allowed("in the top").len(), 7);
+        assert_eq!(allowed("in the red"), vec![" star"]);
+    }
 }

@@ -383,17 +383,22 @@ pub fn fast_exp_neg(x: f32) -> f32 {
         1.666_666_5e-1,
         5e-1,
     ];
+    // 1.5 · 2²³: adding it rounds x·log₂e (in [−126, 0]) to the nearest
+    // integer, which then sits in the low mantissa bits. No float-to-int
+    // conversion (Rust's saturating `as` does not vectorize).
+    const MAGIC: f32 = 12_582_912.0;
     let under = x < -87.336_54;
     let x = x.clamp(-87.336_54, 0.0);
-    // round to nearest by truncation (x ≤ 0), which vectorizes everywhere
-    let n = ((x * LOG2E - 0.5) as i32) as f32;
+    let t = x * LOG2E + MAGIC;
+    let n = t - MAGIC;
+    let ni = t.to_bits() as i32 - MAGIC.to_bits() as i32;
     let r = x - n * C1 - n * C2;
     let mut y = P[0];
     for &c in &P[1..] {
         y = y * r + c;
     }
     let y = y * r * r + r + 1.0;
-    let scale = f32::from_bits((((n as i32) + 127) as u32) << 23);
+    let scale = f32::from_bits(((ni + 127) as u32) << 23);
     if under {
         0.0
     } else {
@@ -653,25 +658,7 @@ impl candle_core::CustomOp2 for CrossEntropy {
         let mut out = Vec::with_capacity(n);
         x.par_chunks(v)
             .zip(t.par_iter())
-            .map(|(row, &tg)| {
-                pulp::Arch::new().dispatch(|| {
-                    let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let mut acc = [0f32; 16];
-                    let chunks = row.chunks_exact(16);
-                    let rest: f32 = chunks
-                        .remainder()
-                        .iter()
-                        .map(|&z| fast_exp_neg(z - max))
-                        .sum();
-                    for c in chunks {
-                        for l in 0..16 {
-                            acc[l] += fast_exp_neg(c[l] - max);
-                        }
-                    }
-                    let sum = acc.iter().sum::<f32>() + rest;
-                    max + sum.ln() - row[tg as usize]
-                })
-            })
+            .map(|(row, &tg)| pulp::Arch::new().dispatch(RowLse(row)) - row[tg as usize])
             .collect_into_vec(&mut out);
         Ok((CpuStorage::F32(out), Shape::from(n)))
     }
@@ -686,6 +673,63 @@ impl candle_core::CustomOp2 for CrossEntropy {
         let g = logits.detach().copy()?;
         ce_grad_over(&g, &targets.contiguous()?, res, grad)?;
         Ok((Some(g), None))
+    }
+}
+
+/// `row ← exp(row − lse) · gr` under the best SIMD level (see [`RowLse`]).
+struct ExpScale<'a> {
+    row: &'a mut [f32],
+    lse: f32,
+    gr: f32,
+}
+
+impl pulp::WithSimd for ExpScale<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let (lse, gr) = (self.lse, self.gr);
+        for z in self.row.iter_mut() {
+            *z = fast_exp_neg(*z - lse) * gr;
+        }
+    }
+}
+
+/// log Σ exp of one row, run under the best SIMD level: the `with_simd`
+/// body is inlined into pulp's target-feature function (a closure passed
+/// to `dispatch` need not be, and then runs on SSE2). Lane-wise max and sum
+/// so both loops vectorize (`f32::max` folds do not).
+struct RowLse<'a>(&'a [f32]);
+
+impl pulp::WithSimd for RowLse<'_> {
+    type Output = f32;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> f32 {
+        const L: usize = 16;
+        let row = self.0;
+        let chunks = row.chunks_exact(L);
+        let rest = chunks.remainder();
+        let mut m = [f32::NEG_INFINITY; L];
+        for c in row.chunks_exact(L) {
+            for l in 0..L {
+                m[l] = if c[l] > m[l] { c[l] } else { m[l] };
+            }
+        }
+        let mut max = f32::NEG_INFINITY;
+        for &z in m.iter().chain(rest) {
+            if z > max {
+                max = z;
+            }
+        }
+        let mut acc = [0f32; L];
+        for c in chunks {
+            for l in 0..L {
+                acc[l] += fast_exp_neg(c[l] - max);
+            }
+        }
+        let rest: f32 = rest.iter().map(|&z| fast_exp_neg(z - max)).sum();
+        max + (acc.iter().sum::<f32>() + rest).ln()
     }
 }
 
@@ -806,11 +850,7 @@ impl candle_core::InplaceOp3 for CrossEntropyGradInPlace {
             let (loss, gr) = (lg[2 * r], lg[2 * r + 1]);
             let lse = loss + row[tg];
             let zt = row[tg];
-            pulp::Arch::new().dispatch(|| {
-                for z in row.iter_mut() {
-                    *z = fast_exp_neg(*z - lse) * gr;
-                }
-            });
+            pulp::Arch::new().dispatch(ExpScale { row, lse, gr });
             row[tg] = (fast_exp_neg(zt - lse) - 1.0) * gr;
         });
         Ok(())

@@ -274,6 +274,16 @@ mod tests {
         }
     }
 
+    /// The token texts `g` leaves possible after `text`.
+    fn allowed_after<'a>(g: &Grounding, tw: &'a TokenWords, text: &str) -> Vec<&'a str> {
+        let mut l = vec![0.0f32; tw.words.len()];
+        g.mask(text, tw, &mut l);
+        (0..l.len())
+            .filter(|&i| l[i].is_finite())
+            .map(|i| tw.texts[i].as_str())
+            .collect()
+    }
+
     #[test]
     fn mentions_are_completed_to_table_objects_and_absent_ones_banned() {
         let tw = table(&[
@@ -286,14 +296,7 @@ mod tests {
             "Red star block".to_string(),
         ];
         let g = Grounding::new(&objects, &universe, &tw);
-        let allowed = |text: &str| -> Vec<&str> {
-            let mut l = vec![0.0f32; tw.words.len()];
-            g.mask(text, &tw, &mut l);
-            (0..l.len())
-                .filter(|&i| l[i].is_finite())
-                .map(|i| tw.texts[i].as_str())
-                .collect()
-        };
+        let allowed = |text: &str| allowed_after(&g, &tw, text);
         // Outside a mention: anything but "green".
         assert_eq!(
             allowed("Step 1. PICK up the"),
@@ -341,14 +344,7 @@ mod tests {
         let tw = table(&[" red", " green", " cube", " star", " block", " top", "."]);
         let objects = vec!["Red cube".to_string(), "Red star block".to_string()];
         let g = Grounding::new(&objects, &[], &tw).with_affordance(Some(Arc::new(OnlySecond)));
-        let allowed = |text: &str| -> Vec<&str> {
-            let mut l = vec![0.0f32; tw.words.len()];
-            g.mask(text, &tw, &mut l);
-            (0..l.len())
-                .filter(|&i| l[i].is_finite())
-                .map(|i| tw.texts[i].as_str())
-                .collect()
-        };
+        let allowed = |text: &str| allowed_after(&g, &tw, text);
         // the mention must start as the allowed object does, and go on as it does
         assert_eq!(allowed("pick up the"), vec![" red"]);
         assert_eq!(allowed("pick up the red"), vec![" star"]);

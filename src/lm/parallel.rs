@@ -6,8 +6,9 @@
 //! a micro-batch is split by rows into one shard per worker instead; each
 //! worker runs the forward and backward pass of its shard on its own core
 //! with single-threaded kernels, and the shards' gradients are summed in
-//! shard order. On this project's 2-core machine that makes a `tiny` step
-//! about 1.5× faster than splitting every kernel.
+//! shard order. On this project's 2-core machine that makes a step of the
+//! 1.8 M-parameter planner twice as fast (0.185 → 0.095 s at batch 4) as
+//! splitting every kernel.
 //!
 //! The result does not depend on timing: the shards are fixed by the
 //! rows' order, each shard's arithmetic runs on one thread, and the sums
@@ -28,9 +29,10 @@ use crate::lm::gpt2::Gpt2;
 
 /// Parameters above which a model is trained unsharded: its kernels are
 /// large enough to split well over cores, and summing shard gradients
-/// would cost a pass over every parameter (`small`, 124 M, trains 30 %
-/// slower sharded on 2 cores; `tiny`, 11.5 M with GPT-2's vocabulary, 10 %
-/// faster, and the 2 M planners twice as fast).
+/// would cost a pass over every parameter (on 2 cores, when this was
+/// chosen: `small`, 124 M, 96 tok/s sharded against 134 unsharded; `tiny`,
+/// 11.5 M with GPT-2's vocabulary, 1,381 against 1,240; the 1.8 M planners
+/// twice as fast).
 pub const SHARD_MAX_PARAMS: usize = 32_000_000;
 
 /// The default shard count: one per core (at most one per example) for

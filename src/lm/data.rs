@@ -31,6 +31,23 @@ pub struct Example {
     pub loss_from: usize,
 }
 
+impl Example {
+    /// Targets whose prediction counts in the loss (as [`Batch::new`]
+    /// masks them: target `i` is token `i + 1`, counted from `loss_from`).
+    pub fn n_targets(&self) -> usize {
+        self.ids.len().saturating_sub(self.loss_from.max(1))
+    }
+}
+
+/// Columns of a batch of `ex`: the longest example minus one (at least 1).
+pub fn batch_width(ex: &[&Example]) -> usize {
+    ex.iter()
+        .map(|e| e.ids.len().saturating_sub(1))
+        .max()
+        .unwrap_or(0)
+        .max(1)
+}
+
 /// The study's training texts of a dataset (records without steps skipped).
 pub fn texts(ds: &Dataset) -> Vec<String> {
     ds.records
@@ -131,12 +148,7 @@ pub struct Batch {
 impl Batch {
     /// Build from examples, right-padded with `pad`.
     pub fn new(ex: &[&Example], pad: u32) -> Batch {
-        let t = ex
-            .iter()
-            .map(|e| e.ids.len().saturating_sub(1))
-            .max()
-            .unwrap_or(0)
-            .max(1);
+        let t = batch_width(ex);
         let b = ex.len();
         let mut inputs = vec![pad; b * t];
         let mut targets = vec![pad; b * t];
@@ -198,5 +210,8 @@ mod tests {
         assert_eq!(bt.inputs, vec![1, 2, 3, 1, 0, 0]);
         assert_eq!(bt.targets, vec![2, 3, 4, 5, 0, 0]);
         assert_eq!(bt.mask, vec![0.0, 1.0, 1.0, 1.0, 0.0, 0.0]);
+        // the per-example count agrees with the mask
+        assert_eq!((a.n_targets(), b.n_targets()), (2, 1));
+        assert_eq!(a.n_targets() + b.n_targets(), bt.n_targets());
     }
 }

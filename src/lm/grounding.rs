@@ -97,6 +97,36 @@ pub trait Affordance: Send + Sync {
     fn mention(&self, generated: &str) -> Option<Mention>;
 }
 
+/// What may follow the words `said` of a mention, given candidate names.
+enum Next {
+    /// The words that continue some name.
+    Words(HashSet<String>),
+    /// `said` is a whole name: the mention may end.
+    Complete,
+    /// No name begins with `said`.
+    NoMatch,
+}
+
+fn next_words<'a>(names: impl Iterator<Item = &'a Vec<String>>, said: &[String]) -> Next {
+    let k = said.len();
+    let mut next = HashSet::new();
+    for n in names.filter(|n| !n.is_empty()) {
+        if n.len() >= k && n[..k] == *said {
+            match n.get(k) {
+                Some(w) => {
+                    next.insert(w.clone());
+                }
+                None => return Next::Complete,
+            }
+        }
+    }
+    if next.is_empty() {
+        Next::NoMatch
+    } else {
+        Next::Words(next)
+    }
+}
+
 /// The grounding constraint of one prompt.
 #[derive(Clone)]
 pub struct Grounding {
@@ -163,21 +193,12 @@ impl Grounding {
         if m.said.is_empty() && !m.object_only {
             return None;
         }
-        let k = m.said.len();
-        let mut next = HashSet::new();
         let allowed = m.allowed.iter().filter_map(|&i| self.names.get(i));
-        for n in allowed.filter(|n| !n.is_empty()) {
-            if n.len() >= k && n[..k] == m.said[..] {
-                match n.get(k) {
-                    Some(w) => {
-                        next.insert(w.clone());
-                    }
-                    // a whole allowed name: the mention may end here
-                    None => return None,
-                }
-            }
+        match next_words(allowed, &m.said) {
+            Next::Words(w) => Some(w),
+            // a whole allowed name (the mention may end here), or none fits
+            Next::Complete | Next::NoMatch => None,
         }
-        (!next.is_empty()).then_some(next)
     }
 
     /// Mask `logits` (−∞ on forbidden ids) for the next token after
@@ -239,24 +260,10 @@ impl Grounding {
         tail.reverse();
         // The longest tail that begins a table name decides.
         for k in (1..=tail.len()).rev() {
-            let said = &tail[tail.len() - k..];
-            let mut next = HashSet::new();
-            let mut complete = false;
-            for n in self.names.iter().filter(|n| !n.is_empty()) {
-                if n.len() >= k && n[..k] == *said {
-                    match n.get(k) {
-                        Some(w) => {
-                            next.insert(w.clone());
-                        }
-                        None => complete = true,
-                    }
-                }
-            }
-            if complete {
-                return None;
-            }
-            if !next.is_empty() {
-                return Some(next);
+            match next_words(self.names.iter(), &tail[tail.len() - k..]) {
+                Next::Words(w) => return Some(w),
+                Next::Complete => return None,
+                Next::NoMatch => {}
             }
         }
         None

@@ -195,7 +195,7 @@ impl Shards {
         weight: f64,
         dev: &Device,
     ) -> candle_core::Result<(f64, Vec<Option<Tensor>>)> {
-        let denom = Batch::new(ex, pad).n_targets().max(1) as f64;
+        let denom = ex.iter().map(|e| e.n_targets()).sum::<usize>().max(1) as f64;
         let mut loss = 0.0;
         let mut sum: Vec<Option<Tensor>> = vec![None; params.len()];
         for r in self.each_shard(ex, pad, |b| {

@@ -420,12 +420,7 @@ pub fn train(
             let mut loss_sum = 0.0;
             for mb in &batches[bi..group_end] {
                 let ex: Vec<&Example> = mb.iter().map(|&i| &examples[i]).collect();
-                tokens_seen += ex.len()
-                    * ex.iter()
-                        .map(|e| e.ids.len().saturating_sub(1))
-                        .max()
-                        .unwrap_or(0)
-                        .max(1);
+                tokens_seen += ex.len() * data::batch_width(&ex);
                 let (lv, g) = shards
                     .loss_and_grads(&model, &params, &ex, tok.pad, 1.0 / n_micro as f64, &dev)
                     .map_err(cerr)?;

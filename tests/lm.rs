@@ -74,10 +74,22 @@ fn gpt2_adamw_step_matches_pytorch() {
     let lv = loss.to_scalar::<f32>().unwrap();
     let want = exp["loss"].to_vec1::<f32>().unwrap()[0];
     assert!((lv - want).abs() < 1e-5, "loss {lv} vs {want}");
+    // The gradients as the trainer takes them (weights through the
+    // gradient sink), checked against candle's own backward first.
+    let (tl, tg) = corplex::lm::parallel::Shards::new(1)
+        .unwrap()
+        .loss_and_grads(&model, &params, &refs, 0, 1.0, &Device::Cpu)
+        .unwrap();
+    assert!((tl as f32 - lv).abs() < 1e-6, "trainer loss {tl} vs {lv}");
     let g = loss.backward().unwrap();
+    for ((n, p), t) in params.iter().zip(&tg) {
+        let d = max_abs_diff(g.get(p.as_tensor()).unwrap(), t.as_ref().unwrap());
+        assert!(d < 1e-6, "{n}: trainer gradient differs by {d}");
+    }
     let grads: HashMap<String, Tensor> = params
         .iter()
-        .filter_map(|(n, p)| g.get(p.as_tensor()).map(|t| (n.clone(), t.clone())))
+        .zip(tg)
+        .filter_map(|((n, _), t)| t.map(|t| (n.clone(), t)))
         .collect();
     assert_eq!(grads.len(), params.len());
     let cfg = TrainConfig {

@@ -389,8 +389,8 @@ impl Gpt2 {
                 .contiguous()?,
         };
         let e = self.config.n_embd;
-        let tok = self.wte.index_select(&ids.flatten_all()?, 0)?;
-        let pe = self.wpe.index_select(&pos.flatten_all()?, 0)?;
+        let tok = crate::lm::ops::embedding(&self.wte, &ids.flatten_all()?)?;
+        let pe = crate::lm::ops::embedding(&self.wpe, &pos.flatten_all()?)?;
         let mut x = (tok + pe)?.reshape((b, t, e))?;
         // Causal mask over [t, past + t] (query i sees keys ≤ past + i), as
         // a tensor only where padding biases join it; otherwise the fused

@@ -3,7 +3,8 @@
 //! The stages, in order: [`tokenizer`] (byte-level BPE with the study's
 //! special tokens) → [`data`] (COST records → training text → ids, split,
 //! batches) → [`gpt2`] (the model, one file) → [`train`] (the loop, one
-//! file, its gradients from [`parallel`] shards) → [`model_dir`] (Hugging Face folder layout) → [`sample`] (KV-cache
+//! file, its gradients from [`parallel`] shards, weight gradients written
+//! through the [`grad_sink`]) → [`model_dir`] (Hugging Face folder layout) → [`sample`] (KV-cache
 //! sampling, the [`sample::Planner`], with optional [`grounding`]) → [`commands`] (`train`, `plan`).
 //!
 //! [`Generator`] is the seam that `plan`, `evaluate --model` and `serve`
@@ -15,6 +16,7 @@ pub mod bert;
 pub mod commands;
 pub mod data;
 pub mod gpt2;
+pub mod grad_sink;
 pub mod grounding;
 pub mod model_dir;
 pub mod ops;

@@ -7,6 +7,8 @@
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor, D};
 use rayon::prelude::*;
 
+use crate::lm::grad_sink;
+
 /// `d = softmax(scale · s)` of one row.
 #[inline]
 fn softmax_row(d: &mut [f32], s: &[f32], scale: f32) {
@@ -801,6 +803,16 @@ impl candle_core::CustomOp3 for HeadCrossEntropy {
         ce_grad_over(&self.logits, &self.targets, loss, grad)?;
         let g = &self.logits;
         let dh = g.matmul(w)?;
+        if grad_sink::active() {
+            let (n, v) = g.dims2()?;
+            let k = h.dim(1)?;
+            with_cpu_f32(g, "head grad", |gs| {
+                with_cpu_f32(h, "head grad", |hs| {
+                    grad_sink::accumulate(w, |buf| at_b_into(buf, gs, hs, n, v, k))
+                })
+            })?;
+            return Ok((Some(dh), None, None));
+        }
         let dw = g.t()?.matmul(h)?;
         Ok((Some(dh), Some(dw), None))
     }
@@ -903,10 +915,302 @@ pub const SMALL_ROWS: usize = 4;
 /// `x·W + b` for `x` `[m, k]`, `W` `[k, n]`: [`linear_small`] for a few rows
 /// on CPU (decoding), candle's matmul otherwise.
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    let cpu_f32 = x.device().is_cpu() && x.dtype() == candle_core::DType::F32;
     if x.dim(0)? <= SMALL_ROWS && x.device().is_cpu() {
         linear_small(x, w, b)
+    } else if cpu_f32 {
+        x.contiguous()?
+            .apply_op3(&w.contiguous()?, &b.contiguous()?, Linear)
     } else {
         x.matmul(w)?.broadcast_add(b)
+    }
+}
+
+/// `x·W + b` on CPU: gemm adds the product onto rows of the bias (one
+/// output pass, no separate broadcast add). The backward returns `dx` to
+/// candle and, with a [`grad_sink`] active, writes `dW` and `db` there.
+struct Linear;
+
+impl candle_core::CustomOp3 for Linear {
+    fn name(&self) -> &'static str {
+        "corplex-linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous::<f32>(s1, l1, "linear")?;
+        let w = contiguous::<f32>(s2, l2, "linear")?;
+        let b = contiguous::<f32>(s3, l3, "linear")?;
+        let (m, k) = l1.shape().dims2()?;
+        let (k2, n) = l2.shape().dims2()?;
+        if k != k2 || b.len() != n {
+            candle_core::bail!("corplex linear: [{m}, {k}]·[{k2}, {n}] + [{}]", b.len())
+        }
+        let mut y: Vec<f32> = Vec::with_capacity(m * n);
+        for _ in 0..m {
+            y.extend_from_slice(b);
+        }
+        if k > 0 && m > 0 && n > 0 {
+            // SAFETY: y is [m, n], x [m, k] and w [k, n], all row-major and
+            // of the lengths checked above.
+            unsafe {
+                gemm::gemm(
+                    m,
+                    n,
+                    k,
+                    y.as_mut_ptr(),
+                    1,
+                    n as isize,
+                    true,
+                    x.as_ptr(),
+                    1,
+                    k as isize,
+                    w.as_ptr(),
+                    1,
+                    n as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm_parallelism(),
+                );
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((m, n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let dx = grad.matmul(&w.t()?)?;
+        let (dw, db) = linear_weight_grads(x, w, b, grad)?;
+        Ok((Some(dx), dw, db))
+    }
+}
+
+/// The weight and bias gradients of `y = x·W + b` given `dy`: written to
+/// the thread's [`grad_sink`] when one is active (`None` returned), else
+/// returned as tensors.
+fn linear_weight_grads(
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    grad: &Tensor,
+) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+    let grad = grad.contiguous()?;
+    if !grad_sink::active() || !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 {
+        return Ok((Some(x.t()?.matmul(&grad)?), Some(grad.sum(0)?)));
+    }
+    let (m, k) = x.dims2()?;
+    let n = grad.dim(1)?;
+    with_cpu_f32(x, "linear grad", |xs| {
+        with_cpu_f32(&grad, "linear grad", |gs| {
+            grad_sink::accumulate(w, |buf| at_b_into(buf, xs, gs, m, k, n))?;
+            grad_sink::accumulate(b, |buf| column_sums_into(buf, gs, m, n))
+        })
+    })?;
+    Ok((None, None))
+}
+
+/// gemm's threading as candle's matmul chooses it (`RAYON_NUM_THREADS`, so
+/// that data-parallel shards stay single-threaded).
+fn gemm_parallelism() -> gemm::Parallelism {
+    match candle_core::utils::get_num_threads() {
+        0 | 1 => gemm::Parallelism::None,
+        n => gemm::Parallelism::Rayon(n),
+    }
+}
+
+/// Run `f` on a CPU f32 tensor's values (made contiguous first).
+fn with_cpu_f32<R>(
+    t: &Tensor,
+    what: &str,
+    f: impl FnOnce(&[f32]) -> candle_core::Result<R>,
+) -> candle_core::Result<R> {
+    let t = t.contiguous()?;
+    let (s, l) = t.storage_and_layout();
+    let candle_core::Storage::Cpu(cs) = &*s else {
+        candle_core::bail!("corplex {what}: not on the CPU")
+    };
+    f(contiguous::<f32>(cs, l, what)?)
+}
+
+/// `aᵀ·b` `[p, q]` for row-major `a` `[m, p]` and `b` `[m, q]` (a product's
+/// weight gradient), written into a fresh sink buffer or added to one.
+fn at_b_into(
+    buf: grad_sink::Buf<'_>,
+    a: &[f32],
+    b: &[f32],
+    m: usize,
+    p: usize,
+    q: usize,
+) -> candle_core::Result<()> {
+    if a.len() != m * p || b.len() != m * q {
+        candle_core::bail!("corplex weight gradient: shapes differ")
+    }
+    let run = |dst: *mut f32, read_dst: bool| {
+        // SAFETY: dst has room for [p, q] row-major (checked by the
+        // callers below); a and b have the lengths checked above.
+        unsafe {
+            gemm::gemm(
+                p,
+                q,
+                m,
+                dst,
+                1,
+                q as isize,
+                read_dst,
+                a.as_ptr(),
+                p as isize,
+                1,
+                b.as_ptr(),
+                1,
+                q as isize,
+                if read_dst { 1.0 } else { 0.0 },
+                1.0,
+                false,
+                false,
+                false,
+                gemm_parallelism(),
+            )
+        }
+    };
+    match buf {
+        grad_sink::Buf::Fresh(v) => {
+            if m == 0 {
+                v.resize(p * q, 0.0);
+                return Ok(());
+            }
+            v.clear();
+            v.reserve_exact(p * q);
+            run(v.as_mut_ptr(), false);
+            // SAFETY: gemm without reading dst wrote all p·q values.
+            unsafe { v.set_len(p * q) };
+        }
+        grad_sink::Buf::Acc(d) => {
+            if d.len() != p * q {
+                candle_core::bail!("corplex weight gradient: buffer size differs")
+            }
+            if m > 0 {
+                run(d.as_mut_ptr(), true);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Column sums `[q]` of row-major `g` `[m, q]` (a bias gradient), in row
+/// order, into a fresh sink buffer or added to one.
+fn column_sums_into(
+    buf: grad_sink::Buf<'_>,
+    g: &[f32],
+    m: usize,
+    q: usize,
+) -> candle_core::Result<()> {
+    let mut sums = vec![0f32; q];
+    for row in g.chunks_exact(q.max(1)).take(m) {
+        for (s, &v) in sums.iter_mut().zip(row) {
+            *s += v;
+        }
+    }
+    match buf {
+        grad_sink::Buf::Fresh(v) => *v = sums,
+        grad_sink::Buf::Acc(d) => {
+            if d.len() != q {
+                candle_core::bail!("corplex bias gradient: buffer size differs")
+            }
+            for (d, s) in d.iter_mut().zip(sums) {
+                *d += s;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Rows of the embedding table `w` `[V, e]` for `ids` (u32): `index_select`
+/// whose backward adds the rows of the gradient into `w`'s [`grad_sink`]
+/// buffer (in id order) when one is active, instead of candle's zero
+/// tensor plus a copying `index_add`.
+pub fn embedding(w: &Tensor, ids: &Tensor) -> candle_core::Result<Tensor> {
+    if !w.device().is_cpu() || w.dtype() != candle_core::DType::F32 {
+        return w.index_select(ids, 0);
+    }
+    w.contiguous()?.apply_op2(&ids.contiguous()?, Embedding)
+}
+
+struct Embedding;
+
+impl candle_core::CustomOp2 for Embedding {
+    fn name(&self) -> &'static str {
+        "corplex-embedding"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let w = contiguous::<f32>(s1, l1, "embedding")?;
+        let ids = contiguous::<u32>(s2, l2, "embedding")?;
+        let (v, e) = l1.shape().dims2()?;
+        let mut out = Vec::with_capacity(ids.len() * e);
+        for &i in ids {
+            let i = i as usize;
+            if i >= v {
+                candle_core::bail!("corplex embedding: id {i} outside the table of {v}")
+            }
+            out.extend_from_slice(&w[i * e..(i + 1) * e]);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((ids.len(), e))))
+    }
+
+    fn bwd(
+        &self,
+        w: &Tensor,
+        ids: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        if !grad_sink::active() {
+            return Ok((Some(w.zeros_like()?.index_add(ids, &grad, 0)?), None));
+        }
+        let (v, e) = w.dims2()?;
+        let id_list = ids.to_vec1::<u32>()?;
+        with_cpu_f32(&grad, "embedding grad", |g| {
+            grad_sink::accumulate(w, |buf| {
+                let d: &mut [f32] = match buf {
+                    grad_sink::Buf::Fresh(d) => {
+                        d.resize(v * e, 0.0);
+                        d
+                    }
+                    grad_sink::Buf::Acc(d) => d,
+                };
+                for (r, &i) in id_list.iter().enumerate() {
+                    let i = i as usize;
+                    for (d, &x) in d[i * e..(i + 1) * e].iter_mut().zip(&g[r * e..(r + 1) * e]) {
+                        *d += x;
+                    }
+                }
+                Ok(())
+            })
+        })?;
+        Ok((None, None))
     }
 }
 
@@ -1023,14 +1327,13 @@ impl candle_core::CustomOp3 for LinearSmall {
         &self,
         x: &Tensor,
         w: &Tensor,
-        _b: &Tensor,
+        b: &Tensor,
         _res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let dx = grad.matmul(&w.t()?)?;
-        let dw = x.t()?.matmul(grad)?;
-        let db = grad.sum(0)?;
-        Ok((Some(dx), Some(dw), Some(db)))
+        let (dw, db) = linear_weight_grads(x, w, b, grad)?;
+        Ok((Some(dx), dw, db))
     }
 }
 

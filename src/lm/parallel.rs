@@ -83,13 +83,20 @@ fn shard_grads(
 ) -> candle_core::Result<(f64, Vec<Option<Tensor>>)> {
     let loss = summed_loss(model, b, denom, dev)?;
     let lv = loss.to_scalar::<f32>()? as f64;
-    let g = (loss * weight)?.backward()?;
+    // The weight gradients come from the sink, the rest from candle.
+    let (g, mut sunk) = crate::lm::grad_sink::collect(|| (loss * weight)?.backward())?;
     // A variable's gradient can still carry the forward graph (candle
     // detaches only inner nodes): detach, or it would keep it alive.
     let grads = params
         .iter()
-        .map(|(_, p)| g.get(p.as_tensor()).map(Tensor::detach))
-        .collect();
+        .map(|(_, p)| {
+            let from_graph = g.get(p.as_tensor()).map(Tensor::detach);
+            Ok(match (sunk.remove(&p.as_tensor().id()), from_graph) {
+                (Some(a), Some(b)) => Some((a + b)?),
+                (a, b) => a.or(b),
+            })
+        })
+        .collect::<candle_core::Result<_>>()?;
     Ok((lv, grads))
 }
 
@@ -332,6 +339,39 @@ mod tests {
         assert_eq!(n1, n2);
         assert!((s1 - s2).abs() < 1e-4 * s1.abs(), "{s1} vs {s2}");
         assert!((l1 - s1 / n1 as f64).abs() < 1e-5, "{l1} vs {s1}/{n1}");
+    }
+
+    #[test]
+    fn sunk_weight_gradients_equal_candles_own() {
+        let (model, params, ex) = setup();
+        let refs: Vec<&Example> = ex.iter().collect();
+        let dev = Device::Cpu;
+        let (_, sunk) = Shards::new(1)
+            .unwrap()
+            .loss_and_grads(&model, &params, &refs, 0, 0.5, &dev)
+            .unwrap();
+        // candle's backward alone: every op returns its gradients
+        let denom = refs.iter().map(|e| e.n_targets()).sum::<usize>() as f64;
+        let loss = summed_loss(&model, &Batch::new(&refs, 0), denom, &dev).unwrap();
+        let plain = (loss * 0.5).unwrap().backward().unwrap();
+        for ((n, p), s) in params.iter().zip(&sunk) {
+            let a = plain.get(p.as_tensor()).unwrap();
+            let s = s.as_ref().unwrap();
+            assert_eq!(a.dims(), s.dims(), "{n}");
+            let d = (a - s).unwrap().abs().unwrap().max_all().unwrap();
+            let m = a.abs().unwrap().max_all().unwrap();
+            let (d, m) = (d.to_scalar::<f32>().unwrap(), m.to_scalar::<f32>().unwrap());
+            assert!(d <= 1e-6 * m.max(1.0), "{n}: {d} (max {m})");
+        }
+        // They did come through the sink: both embeddings and the weight and
+        // bias of the four linear layers of each of the 2 blocks, none of
+        // them in candle's store.
+        let loss = summed_loss(&model, &Batch::new(&refs, 0), denom, &dev).unwrap();
+        let (g, sunk) = crate::lm::grad_sink::collect(|| loss.backward()).unwrap();
+        assert_eq!(sunk.len(), 2 + 8 * 2);
+        assert!(sunk.contains_key(&model.wte().id()));
+        assert!(g.get(model.wte()).is_none());
+        assert!(!crate::lm::grad_sink::active());
     }
 
     #[test]

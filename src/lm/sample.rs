@@ -226,11 +226,39 @@ pub struct Planner {
     /// A domain's affordances for grounded decoding, made per prompt table
     /// (the tabletop world's: [`crate::world::load_planner`]).
     pub affordances: Option<AffordanceFn>,
+    /// A domain's canonical order of a prompt's objects list: a prompt in
+    /// the standard format ([`crate::cost::prompt_text`]) is rewritten with
+    /// its objects in this order before it is encoded, so a model trained on
+    /// canonically ordered tables sees every table that way (the tabletop
+    /// world's: [`crate::world::canonical_table`]).
+    pub table_order: Option<TableOrderFn>,
     words: std::sync::OnceLock<TokenWords>,
 }
 
 /// Builds the affordances of a prompt's table (`None`: not this domain).
 pub type AffordanceFn = fn(&[String]) -> Option<std::sync::Arc<dyn Affordance>>;
+
+/// Reorders a prompt's objects list (`None`: not this domain, keep it).
+pub type TableOrderFn = fn(&[String]) -> Option<Vec<String>>;
+
+/// The prompt the model is given: `prompt` with its objects list put in
+/// `order` when it is in the standard format ([`crate::cost::prompt_text`]),
+/// else `prompt` unchanged.
+pub fn reorder_prompt(prompt: &str, order: Option<TableOrderFn>) -> String {
+    let Some(order) = order else {
+        return prompt.to_string();
+    };
+    let Some((objects, command)) = crate::cost::parse_prompt(prompt) else {
+        return prompt.to_string();
+    };
+    if crate::cost::prompt_text(&objects, &command) != prompt {
+        return prompt.to_string();
+    }
+    match order(&objects) {
+        Some(o) => crate::cost::prompt_text(&o, &command),
+        None => prompt.to_string(),
+    }
+}
 
 impl Planner {
     /// Load `config.json`, `model.safetensors`, the tokenizer and (if
@@ -251,6 +279,7 @@ impl Planner {
             max_batch: 16,
             universe,
             affordances: None,
+            table_order: None,
             words: std::sync::OnceLock::new(),
         })
     }
@@ -270,6 +299,10 @@ pub const OBJECTS_FILE: &str = "objects.json";
 impl Generator for Planner {
     fn generate(&self, prompts: &[String], s: &Sampling) -> Result<Vec<Generation>> {
         let mut out = Vec::with_capacity(prompts.len());
+        let prompts: Vec<String> = prompts
+            .iter()
+            .map(|p| reorder_prompt(p, self.table_order))
+            .collect();
         for (ci, chunk) in prompts.chunks(self.max_batch.max(1)).enumerate() {
             let ids: Vec<Vec<u32>> = chunk
                 .iter()

@@ -2,7 +2,8 @@
 //! proven by execution.
 //!
 //! Every item is a task drawn from a family (uniformly), its required
-//! objects plus 1–3 distractors that do not change the goal, shuffled; a
+//! objects plus 1–3 distractors that do not change the goal, listed in the
+//! canonical table order ([`super::objects::canonical_order`]); a
 //! phrasing of the family; and the reference plan, executed and
 //! goal-checked before it is written. The split is seeded: per family about
 //! a fifth of the phrasings (never all verbs of a frame nor all frames of a
@@ -22,7 +23,7 @@ use serde_json::{json, Value};
 use crate::cost::{prompt_text, Dataset, Record};
 use crate::error::{Error, Result};
 
-use super::objects::{Colour, Obj, Shape};
+use super::objects::{canonical_order, Colour, Obj, Shape};
 use super::phrasing::{family_phrasings, Phrasing};
 use super::state::{Region, Target, World};
 use super::task::{Family, Selector, Task};
@@ -270,7 +271,7 @@ fn sorted(mut v: Vec<Obj>) -> Vec<Obj> {
 }
 
 /// The objects on the table: the required ones plus 1–3 distractors that
-/// leave the goal as it is, shuffled.
+/// leave the goal as it is, in the canonical order ([`canonical_order`]).
 fn table_for(task: &Task, required: Vec<Obj>, rng: &mut ChaCha8Rng) -> Option<Vec<Obj>> {
     let mut table: Vec<Obj> = Vec::new();
     for o in required {
@@ -297,7 +298,10 @@ fn table_for(task: &Task, required: Vec<Obj>, rng: &mut ChaCha8Rng) -> Option<Ve
             added += 1;
         }
     }
+    // The shuffle only keeps the seeded stream of earlier versions, so the
+    // same seed still draws the same items; the list is then canonical.
     table.shuffle(rng);
+    canonical_order(&mut table);
     Some(table)
 }
 

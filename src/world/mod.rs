@@ -35,11 +35,24 @@ pub use crate::cost::{parse_prompt, parse_python_list};
 
 /// A trained planner folder as a [`Generator`] whose grounded decoding
 /// also follows the tabletop's affordances ([`affordance`]) on tabletop
-/// prompts.
+/// prompts, and which lists a tabletop prompt's objects in the canonical
+/// order the world's datasets use ([`canonical_table`]) before the model
+/// reads it.
 pub fn load_planner(dir: &std::path::Path) -> Result<Box<dyn Generator>> {
     let mut p = crate::lm::sample::Planner::load(dir)?;
     p.affordances = Some(affordance::for_table);
+    p.table_order = Some(canonical_table);
     Ok(Box::new(p))
+}
+
+/// A tabletop objects list in the world's canonical order
+/// ([`objects::canonical_order`]), each name kept as written; `None` when
+/// the list is not a tabletop ([`table_objects`]).
+pub fn canonical_table(names: &[String]) -> Option<Vec<String>> {
+    let objs = table_objects(names)?;
+    let mut pairs: Vec<(Obj, &String)> = objs.into_iter().zip(names).collect();
+    pairs.sort_by_key(|(o, _)| o.table_key());
+    Some(pairs.into_iter().map(|(_, n)| n.clone()).collect())
 }
 
 /// The objects of a table, when every name is a tabletop object and none

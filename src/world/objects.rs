@@ -143,6 +143,16 @@ impl Obj {
         v
     }
 
+    /// The key of the canonical table order ([`canonical_order`]).
+    pub fn table_key(&self) -> (u8, Colour, Kind) {
+        let class = match self.kind {
+            Kind::Block(_) => 0,
+            Kind::Cube => 1,
+            Kind::Bowl => 2,
+        };
+        (class, self.colour, self.kind)
+    }
+
     /// Whether this is a bowl.
     pub fn is_bowl(&self) -> bool {
         self.kind == Kind::Bowl
@@ -230,4 +240,13 @@ mod tests {
         assert_eq!(Obj::parse("purple cube"), None);
         assert_eq!(Obj::parse("red"), None);
     }
+}
+
+/// Put a table in the canonical order in which the world lists it: blocks,
+/// then cubes, then bowls, each by colour (red, yellow, green, blue) and
+/// blocks of a colour by shape. A selector the commands use (`blocks`, the
+/// `red blocks`, `cubes`) then picks a contiguous run of the list, and the
+/// reference plans move objects in list order.
+pub fn canonical_order(table: &mut [Obj]) {
+    table.sort_by_key(Obj::table_key);
 }

@@ -445,6 +445,11 @@ fn every_generated_item_reads_back_to_its_plan_and_every_phrasing_occurs() {
         let text: Vec<String> = r.steps.iter().map(Step::line).collect();
         assert_eq!(parse_plan(&text.join("\n")).0, r.steps);
         assert!(r.objects_on_table.len() > r.used_objects.len());
+        // Tables are listed in the canonical order.
+        let table = table_objects(&r.objects_on_table).unwrap();
+        let mut sorted = table.clone();
+        objects::canonical_order(&mut sorted);
+        assert_eq!(table, sorted, "{:?}", r.objects_on_table);
         assert!(r.steps.len() >= 2 && r.steps.len() <= 8);
     }
     let all: BTreeSet<&str> = all_phrasings().iter().map(|p| p.id.as_str()).collect();
@@ -504,4 +509,40 @@ fn prompts_parse() {
     assert_eq!(g.finish_reason, crate::lm::FinishReason::Length);
     assert_eq!(g.completion_tokens, 14);
     assert_eq!(g.text.lines().count(), 2, "{}", g.text);
+}
+
+#[test]
+fn tabletop_prompts_are_put_in_canonical_order() {
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<String>>();
+    let shuffled = names(&[
+        "blue bowl",
+        "Red cube",
+        "Green star block",
+        "Red moon block",
+        "Blue star block",
+    ]);
+    assert_eq!(
+        canonical_table(&shuffled).unwrap(),
+        names(&[
+            "Red moon block",
+            "Green star block",
+            "Blue star block",
+            "Red cube",
+            "blue bowl"
+        ])
+    );
+    // Not a tabletop (unknown object, or a repeat): no order.
+    assert!(canonical_table(&names(&["Red cube", "Sponge"])).is_none());
+    assert!(canonical_table(&names(&["Red cube", "red cube"])).is_none());
+    let cmd = "Put the red blocks in the blue bowl.";
+    let order = Some(canonical_table as crate::lm::sample::TableOrderFn);
+    let p = crate::cost::prompt_text(&shuffled, cmd);
+    let want = crate::cost::prompt_text(&canonical_table(&shuffled).unwrap(), cmd);
+    assert_eq!(crate::lm::sample::reorder_prompt(&p, order), want);
+    assert_eq!(crate::lm::sample::reorder_prompt(&p, None), p);
+    // A prompt not in the standard format is left as it is.
+    let odd = format!("{p}Step 1.");
+    assert_eq!(crate::lm::sample::reorder_prompt(&odd, order), odd);
+    let kitchen = crate::cost::prompt_text(&names(&["Sponge", "Cup"]), "Wash the cup.");
+    assert_eq!(crate::lm::sample::reorder_prompt(&kitchen, order), kitchen);
 }

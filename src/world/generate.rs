@@ -298,8 +298,9 @@ fn table_for(task: &Task, required: Vec<Obj>, rng: &mut ChaCha8Rng) -> Option<Ve
             added += 1;
         }
     }
-    // The shuffle only keeps the seeded stream of earlier versions, so the
-    // same seed still draws the same items; the list is then canonical.
+    // The shuffle only keeps the seeded stream of earlier versions (items
+    // whose tables differed only in order are now duplicates, dropped);
+    // the list is then put in canonical order.
     table.shuffle(rng);
     canonical_order(&mut table);
     Some(table)

@@ -995,24 +995,26 @@ impl candle_core::CustomOp3 for Linear {
         _res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let dx = grad.matmul(&w.t()?)?;
-        let (dw, db) = linear_weight_grads(x, w, b, grad)?;
-        Ok((Some(dx), dw, db))
+        linear_backward(x, w, b, grad)
     }
 }
 
-/// The weight and bias gradients of `y = x·W + b` given `dy`: written to
-/// the thread's [`grad_sink`] when one is active (`None` returned), else
-/// returned as tensors.
-fn linear_weight_grads(
+/// Gradients of a linear layer's input, weight and bias.
+type LinearGrads = (Option<Tensor>, Option<Tensor>, Option<Tensor>);
+
+/// The gradients of `y = x·W + b` given `dy`: `dx` for candle, and the
+/// weight and bias gradients written to the thread's [`grad_sink`] when
+/// one is active (`None` returned for them), else returned as tensors.
+fn linear_backward(
     x: &Tensor,
     w: &Tensor,
     b: &Tensor,
     grad: &Tensor,
-) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+) -> candle_core::Result<LinearGrads> {
+    let dx = grad.matmul(&w.t()?)?;
     let grad = grad.contiguous()?;
     if !grad_sink::active() || !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 {
-        return Ok((Some(x.t()?.matmul(&grad)?), Some(grad.sum(0)?)));
+        return Ok((Some(dx), Some(x.t()?.matmul(&grad)?), Some(grad.sum(0)?)));
     }
     let (m, k) = x.dims2()?;
     let n = grad.dim(1)?;
@@ -1022,7 +1024,7 @@ fn linear_weight_grads(
             grad_sink::accumulate(b, |buf| column_sums_into(buf, gs, m, n))
         })
     })?;
-    Ok((None, None))
+    Ok((Some(dx), None, None))
 }
 
 /// gemm's threading as candle's matmul chooses it (`RAYON_NUM_THREADS`, so
@@ -1331,9 +1333,7 @@ impl candle_core::CustomOp3 for LinearSmall {
         _res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let dx = grad.matmul(&w.t()?)?;
-        let (dw, db) = linear_weight_grads(x, w, b, grad)?;
-        Ok((Some(dx), dw, db))
+        linear_backward(x, w, b, grad)
     }
 }
 

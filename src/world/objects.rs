@@ -219,6 +219,15 @@ pub fn words(text: &str) -> Vec<String> {
         .collect()
 }
 
+/// Put a table in the canonical order in which the world lists it: blocks,
+/// then cubes, then bowls, each by colour (red, yellow, green, blue) and
+/// blocks of a colour by shape. A selector the commands use (`blocks`, the
+/// `red blocks`, `cubes`) then picks a contiguous run of the list, and the
+/// reference plans move objects in list order.
+pub fn canonical_order(table: &mut [Obj]) {
+    table.sort_by_key(Obj::table_key);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -240,13 +249,4 @@ mod tests {
         assert_eq!(Obj::parse("purple cube"), None);
         assert_eq!(Obj::parse("red"), None);
     }
-}
-
-/// Put a table in the canonical order in which the world lists it: blocks,
-/// then cubes, then bowls, each by colour (red, yellow, green, blue) and
-/// blocks of a colour by shape. A selector the commands use (`blocks`, the
-/// `red blocks`, `cubes`) then picks a contiguous run of the list, and the
-/// reference plans move objects in list order.
-pub fn canonical_order(table: &mut [Obj]) {
-    table.sort_by_key(Obj::table_key);
 }

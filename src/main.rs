@@ -4,6 +4,9 @@
 fn main() {
     use clap::Parser;
     tune_allocator();
+    if std::env::var_os("CORPLEX_KEEP_DENORMALS").is_none() {
+        corplex::lm::flush_denormals();
+    }
     let cli = corplex::cli::Cli::parse();
     if let Err(e) = corplex::cli::run(cli) {
         eprintln!("corplex: error: {e}");

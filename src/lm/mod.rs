@@ -31,6 +31,26 @@ pub use api::{FinishReason, Generation, Generator, Sampling};
 
 use crate::error::Result;
 
+/// Flush denormal floats to zero on this thread (x86-64: the FTZ and DAZ
+/// bits of MXCSR; elsewhere nothing). As a model trains its softmax
+/// probabilities and their gradients underflow into denormals, which x86
+/// cores compute on through slow microcode assists: a planner's training
+/// step slowed from 86 to 110 ms over a run with them. Threads inherit the
+/// setting from the thread that starts them, so the binary calls this
+/// first thing in `main`, before any pool exists. Results stay
+/// deterministic; values below 1.2e-38 become 0.
+pub fn flush_denormals() {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: reads and writes this thread's MXCSR only, setting bit 15
+    // (flush to zero) and bit 6 (denormals are zero).
+    unsafe {
+        let mut csr: u32 = 0;
+        std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack));
+        csr |= 0x8040;
+        std::arch::asm!("ldmxcsr [{}]", in(reg) &csr, options(nostack, readonly));
+    }
+}
+
 /// A candle error as corplex's (exit status 1: a model failure, not bad input).
 pub(crate) fn cerr(e: candle_core::Error) -> crate::error::Error {
     crate::error::Error::Other(format!("model: {e}"))

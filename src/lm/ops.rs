@@ -913,7 +913,8 @@ mod ce_tests {
 pub const SMALL_ROWS: usize = 4;
 
 /// `x·W + b` for `x` `[m, k]`, `W` `[k, n]`: [`linear_small`] for a few rows
-/// on CPU (decoding), candle's matmul otherwise.
+/// on CPU (decoding), one gemm onto the bias rows for more rows on CPU
+/// (f32), candle's matmul elsewhere.
 pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     let cpu_f32 = x.device().is_cpu() && x.dtype() == candle_core::DType::F32;
     if x.dim(0)? <= SMALL_ROWS && x.device().is_cpu() {

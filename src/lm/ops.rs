@@ -920,21 +920,31 @@ pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor>
     if x.dim(0)? <= SMALL_ROWS && x.device().is_cpu() {
         linear_small(x, w, b)
     } else if cpu_f32 {
-        x.contiguous()?
-            .apply_op3(&w.contiguous()?, &b.contiguous()?, Linear)
+        x.contiguous()?.apply_op3(
+            &w.contiguous()?,
+            &b.contiguous()?,
+            Linear { few_rows: false },
+        )
     } else {
         x.matmul(w)?.broadcast_add(b)
     }
 }
 
-/// `x·W + b` on CPU: gemm adds the product onto rows of the bias (one
-/// output pass, no separate broadcast add). The backward returns `dx` to
-/// candle and, with a [`grad_sink`] active, writes `dW` and `db` there.
-struct Linear;
+/// `x·W + b` on CPU, differentiable; the backward returns `dx` to candle
+/// and, with a [`grad_sink`] active, writes `dW` and `db` there. With
+/// `few_rows` (decoding, m ≤ [`SMALL_ROWS`]) the product is
+/// [`few_rows_onto_bias`], else [`gemm_onto_bias`].
+struct Linear {
+    few_rows: bool,
+}
 
 impl candle_core::CustomOp3 for Linear {
     fn name(&self) -> &'static str {
-        "corplex-linear"
+        if self.few_rows {
+            "corplex-linear-small"
+        } else {
+            "corplex-linear"
+        }
     }
 
     fn cpu_fwd(
@@ -951,40 +961,14 @@ impl candle_core::CustomOp3 for Linear {
         let b = contiguous::<f32>(s3, l3, "linear")?;
         let (m, k) = l1.shape().dims2()?;
         let (k2, n) = l2.shape().dims2()?;
-        if k != k2 || b.len() != n {
+        if k != k2 || b.len() != n || (self.few_rows && m > SMALL_ROWS) {
             candle_core::bail!("corplex linear: [{m}, {k}]·[{k2}, {n}] + [{}]", b.len())
         }
-        let mut y: Vec<f32> = Vec::with_capacity(m * n);
-        for _ in 0..m {
-            y.extend_from_slice(b);
-        }
-        if k > 0 && m > 0 && n > 0 {
-            // SAFETY: y is [m, n], x [m, k] and w [k, n], all row-major and
-            // of the lengths checked above.
-            unsafe {
-                gemm::gemm(
-                    m,
-                    n,
-                    k,
-                    y.as_mut_ptr(),
-                    1,
-                    n as isize,
-                    true,
-                    x.as_ptr(),
-                    1,
-                    k as isize,
-                    w.as_ptr(),
-                    1,
-                    n as isize,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm_parallelism(),
-                );
-            }
-        }
+        let y = if self.few_rows {
+            few_rows_onto_bias(x, w, b, m, k, n)
+        } else {
+            gemm_onto_bias(x, w, b, m, k, n)
+        };
         Ok((CpuStorage::F32(y), Shape::from((m, n))))
     }
 
@@ -998,6 +982,43 @@ impl candle_core::CustomOp3 for Linear {
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         linear_backward(x, w, b, grad)
     }
+}
+
+/// `b + x·W` for row-major `x` `[m, k]`, `W` `[k, n]`: gemm adds the product
+/// onto rows of the bias (one output pass, no separate broadcast add).
+fn gemm_onto_bias(x: &[f32], w: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+    let mut y: Vec<f32> = Vec::with_capacity(m * n);
+    for _ in 0..m {
+        y.extend_from_slice(b);
+    }
+    if k > 0 && m > 0 && n > 0 {
+        // SAFETY: y is [m, n], x [m, k] and w [k, n], all row-major and
+        // of the lengths checked above.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                y.as_mut_ptr(),
+                1,
+                n as isize,
+                true,
+                x.as_ptr(),
+                1,
+                k as isize,
+                w.as_ptr(),
+                1,
+                n as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm_parallelism(),
+            );
+        }
+    }
+    y
 }
 
 /// Gradients of a linear layer's input, weight and bias.
@@ -1240,102 +1261,68 @@ const ROW_BLOCK: usize = 128;
 /// results are deterministic. Differentiable (the backward is the usual
 /// two matmuls).
 pub fn linear_small(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
-    x.contiguous()?
-        .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearSmall)
+    x.contiguous()?.apply_op3(
+        &w.contiguous()?,
+        &b.contiguous()?,
+        Linear { few_rows: true },
+    )
 }
 
-struct LinearSmall;
-
-impl candle_core::CustomOp3 for LinearSmall {
-    fn name(&self) -> &'static str {
-        "corplex-linear-small"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let x = contiguous::<f32>(s1, l1, "linear")?;
-        let w = contiguous::<f32>(s2, l2, "linear")?;
-        let b = contiguous::<f32>(s3, l3, "linear")?;
-        let (m, k) = l1.shape().dims2()?;
-        let (k2, n) = l2.shape().dims2()?;
-        if k != k2 || b.len() != n || m > SMALL_ROWS {
-            candle_core::bail!("corplex linear: [{m}, {k}]·[{k2}, {n}] + [{}]", b.len())
-        }
-        // Each task takes a fixed block of W's rows (contiguous memory,
-        // streamed once) and returns its partial y; the partials are added
-        // in block order, so the sums do not depend on the thread count.
-        let partials: Vec<Vec<f32>> = (0..k.div_ceil(ROW_BLOCK))
-            .into_par_iter()
-            .map(|blk| {
-                let (i0, i1) = (blk * ROW_BLOCK, ((blk + 1) * ROW_BLOCK).min(k));
-                let mut acc = vec![0f32; m * n];
-                // compiled for the widest vector unit the CPU has (the sums
-                // are the same: each output lane adds in row order)
-                pulp::Arch::new().dispatch(|| {
-                    // four weight rows per pass (four read streams, one
-                    // store of the sums); the additions stay in row order
-                    let mut i = i0;
-                    while i + 4 <= i1 {
-                        let row = |d: usize| &w[(i + d) * n..(i + d + 1) * n];
-                        let (w0, w1, w2, w3) = (row(0), row(1), row(2), row(3));
-                        for r in 0..m {
-                            let a = &x[r * k + i..r * k + i + 4];
-                            let o = &mut acc[r * n..(r + 1) * n];
-                            let (w0, w1, w2, w3) = (
-                                &w0[..o.len()],
-                                &w1[..o.len()],
-                                &w2[..o.len()],
-                                &w3[..o.len()],
-                            );
-                            for j in 0..o.len() {
-                                o[j] = o[j]
-                                    + a[0] * w0[j]
-                                    + a[1] * w1[j]
-                                    + a[2] * w2[j]
-                                    + a[3] * w3[j];
-                            }
-                        }
-                        i += 4;
-                    }
-                    for i in i..i1 {
-                        let wr = &w[i * n..(i + 1) * n];
-                        for r in 0..m {
-                            let a = x[r * k + i];
-                            for (o, &wv) in acc[r * n..(r + 1) * n].iter_mut().zip(wr) {
-                                *o += a * wv;
-                            }
+/// `b + x·W` for a few rows (see [`linear_small`]): the weight's rows in
+/// fixed blocks over the pool, the partial sums added in block order.
+fn few_rows_onto_bias(x: &[f32], w: &[f32], b: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+    // Each task takes a fixed block of W's rows (contiguous memory,
+    // streamed once) and returns its partial y; the partials are added
+    // in block order, so the sums do not depend on the thread count.
+    let partials: Vec<Vec<f32>> = (0..k.div_ceil(ROW_BLOCK))
+        .into_par_iter()
+        .map(|blk| {
+            let (i0, i1) = (blk * ROW_BLOCK, ((blk + 1) * ROW_BLOCK).min(k));
+            let mut acc = vec![0f32; m * n];
+            // compiled for the widest vector unit the CPU has (the sums
+            // are the same: each output lane adds in row order)
+            pulp::Arch::new().dispatch(|| {
+                // four weight rows per pass (four read streams, one
+                // store of the sums); the additions stay in row order
+                let mut i = i0;
+                while i + 4 <= i1 {
+                    let row = |d: usize| &w[(i + d) * n..(i + d + 1) * n];
+                    let (w0, w1, w2, w3) = (row(0), row(1), row(2), row(3));
+                    for r in 0..m {
+                        let a = &x[r * k + i..r * k + i + 4];
+                        let o = &mut acc[r * n..(r + 1) * n];
+                        let (w0, w1, w2, w3) = (
+                            &w0[..o.len()],
+                            &w1[..o.len()],
+                            &w2[..o.len()],
+                            &w3[..o.len()],
+                        );
+                        for j in 0..o.len() {
+                            o[j] = o[j] + a[0] * w0[j] + a[1] * w1[j] + a[2] * w2[j] + a[3] * w3[j];
                         }
                     }
-                });
-                acc
-            })
-            .collect();
-        let mut y: Vec<f32> = (0..m).flat_map(|_| b.iter().copied()).collect();
-        for p in &partials {
-            for (o, &v) in y.iter_mut().zip(p) {
-                *o += v;
-            }
+                    i += 4;
+                }
+                for i in i..i1 {
+                    let wr = &w[i * n..(i + 1) * n];
+                    for r in 0..m {
+                        let a = x[r * k + i];
+                        for (o, &wv) in acc[r * n..(r + 1) * n].iter_mut().zip(wr) {
+                            *o += a * wv;
+                        }
+                    }
+                }
+            });
+            acc
+        })
+        .collect();
+    let mut y: Vec<f32> = (0..m).flat_map(|_| b.iter().copied()).collect();
+    for p in &partials {
+        for (o, &v) in y.iter_mut().zip(p) {
+            *o += v;
         }
-        Ok((CpuStorage::F32(y), Shape::from((m, n))))
     }
-
-    fn bwd(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        b: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        linear_backward(x, w, b, grad)
-    }
+    y
 }
 
 /// `x·Wᵀ` for a few rows: `x` `[m, k]` (m ≤ [`SMALL_ROWS`]), `W` `[n, k]`

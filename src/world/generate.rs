@@ -11,6 +11,12 @@
 //! objects a command involves) are held out, and an item goes to the test
 //! split when its phrasing or its combination is held out — so no test
 //! (phrasing, combination) pair occurs in training.
+//!
+//! The test split is the first `n_test` held-out items of the seeded stream,
+//! so it depends on the seed and its size only: more training items, a dev
+//! split (the next `dev` held-out items) or per-family training weights
+//! (decided with a second seeded stream, so the first is not disturbed)
+//! leave `test.json` byte-identical.
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
@@ -40,6 +46,9 @@ pub struct Generated {
     pub train: Dataset,
     /// The test split.
     pub test: Dataset,
+    /// The dev split (empty unless asked for): held-out items like the
+    /// test's, disjoint from it, for tuning without touching the test.
+    pub dev: Dataset,
     /// `split.json`: seed, sizes, per-family phrasing counts and held-out ids.
     pub manifest: Value,
 }
@@ -405,8 +414,59 @@ fn item(f: Family, rng: &mut ChaCha8Rng) -> Result<Option<(Record, &'static Phra
     )))
 }
 
-/// Generate `n` items in all (`round(n * test_fraction)` of them test).
-pub fn generate(n: usize, seed: u64, test_fraction: f64) -> Result<Generated> {
+/// What to generate.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Items in train plus test (the dev split comes on top).
+    pub n: usize,
+    /// Seed of the stream, the held-out phrasings and combinations.
+    pub seed: u64,
+    /// Share of `n` in the test split.
+    pub test_fraction: f64,
+    /// Held-out items for `dev.json` (0: none).
+    pub dev: usize,
+    /// Relative weight of each family in the training split (1 where
+    /// absent): a training item of family `f` is kept with probability
+    /// `w(f) / max w`. The test and dev splits keep the uniform mix.
+    pub train_weights: BTreeMap<Family, f64>,
+}
+
+impl Options {
+    /// `n` items, `test_fraction` of them test, no dev split, uniform weights.
+    pub fn new(n: usize, seed: u64, test_fraction: f64) -> Self {
+        Options {
+            n,
+            seed,
+            test_fraction,
+            dev: 0,
+            train_weights: BTreeMap::new(),
+        }
+    }
+}
+
+/// Parse `FAMILY=WEIGHT` (a family name and a positive number).
+pub fn parse_weight(text: &str) -> std::result::Result<(Family, f64), String> {
+    let (name, w) = text
+        .split_once('=')
+        .ok_or_else(|| format!("`{text}`: expected FAMILY=WEIGHT"))?;
+    let f = Family::parse(name.trim()).ok_or_else(|| {
+        let names: Vec<&str> = Family::ALL.iter().map(|f| f.name()).collect();
+        format!("unknown family `{name}` (one of: {})", names.join(", "))
+    })?;
+    let w: f64 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{w}`: the weight must be a number"))?;
+    if !(w > 0.0 && w.is_finite()) {
+        return Err(format!("`{text}`: the weight must be above 0"));
+    }
+    Ok((f, w))
+}
+
+/// Generate the splits `opts` asks for (`round(n * test_fraction)` of the
+/// `n` items test).
+pub fn generate(opts: &Options) -> Result<Generated> {
+    let (n, seed, test_fraction) = (opts.n, opts.seed, opts.test_fraction);
     if n < 2 {
         return Err(Error::Usage("--n must be at least 2".into()));
     }
@@ -417,23 +477,32 @@ pub fn generate(n: usize, seed: u64, test_fraction: f64) -> Result<Generated> {
     }
     let n_test = ((n as f64 * test_fraction).round() as usize).clamp(1, n - 1);
     let n_train = n - n_test;
+    let n_held = n_test + opts.dev;
+    let max_w = opts.train_weights.values().fold(1.0f64, |a, &b| a.max(b));
+    let keep = |f: Family| opts.train_weights.get(&f).copied().unwrap_or(1.0) / max_w;
+    // Keeping or dropping a training item uses its own stream, so the main
+    // stream (and with it the test split) is the same for any weights.
+    let mut keep_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7261_696e_7765_6967);
     let held = held_out_phrasings(seed);
     let held_ids: HashSet<&str> = held.values().flatten().copied().collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut train = Vec::with_capacity(n_train);
     let mut test = Vec::with_capacity(n_test);
+    let mut dev = Vec::with_capacity(opts.dev);
     let mut seen: HashSet<String> = HashSet::new();
-    let mut counts: BTreeMap<Family, (usize, usize)> = BTreeMap::new();
+    let mut counts: BTreeMap<Family, (usize, usize, usize)> = BTreeMap::new();
     let (mut unseen_phrasing, mut unseen_combination) = (0usize, 0usize);
     let limit = 200 * n + 10_000;
     let mut attempts = 0;
-    while train.len() < n_train || test.len() < n_test {
+    while train.len() < n_train || test.len() + dev.len() < n_held {
         attempts += 1;
         if attempts > limit {
             return Err(Error::Other(format!(
-                "could not draw {n} distinct items in {limit} attempts (train {}, test {})",
+                "could not draw {} distinct items in {limit} attempts (train {}, test {}, dev {})",
+                n + opts.dev,
                 train.len(),
-                test.len()
+                test.len(),
+                dev.len()
             )));
         }
         let f = Family::ALL[rng.random_range(0..Family::ALL.len())];
@@ -443,14 +512,20 @@ pub fn generate(n: usize, seed: u64, test_fraction: f64) -> Result<Generated> {
         let p_held = held_ids.contains(phr.id.as_str());
         let c_held = combination_held_out(seed, &key);
         let is_test = p_held || c_held;
-        if (is_test && test.len() >= n_test) || (!is_test && train.len() >= n_train) {
+        if (is_test && test.len() + dev.len() >= n_held) || (!is_test && train.len() >= n_train) {
+            continue;
+        }
+        if !is_test && keep(f) < 1.0 && keep_rng.random::<f64>() >= keep(f) {
             continue;
         }
         if !seen.insert(prompt_text(&rec.objects_on_table, &rec.command)) {
             continue;
         }
         let c = counts.entry(f).or_default();
-        if is_test {
+        if is_test && test.len() >= n_test {
+            c.2 += 1;
+            dev.push(rec);
+        } else if is_test {
             c.1 += 1;
             if p_held {
                 unseen_phrasing += 1;
@@ -472,17 +547,24 @@ pub fn generate(n: usize, seed: u64, test_fraction: f64) -> Result<Generated> {
     let families: Vec<Value> = Family::ALL
         .iter()
         .map(|f| {
-            let (tr, te) = counts.get(f).copied().unwrap_or_default();
-            json!({
+            let (tr, te, dv) = counts.get(f).copied().unwrap_or_default();
+            let mut v = json!({
                 "family": f.name(),
                 "phrasings": family_phrasings(*f).len(),
                 "held_out_phrasings": held.get(f).cloned().unwrap_or_default(),
                 "train": tr,
                 "test": te,
-            })
+            });
+            if opts.dev > 0 {
+                v["dev"] = json!(dv);
+            }
+            if !opts.train_weights.is_empty() {
+                v["train_weight"] = json!(opts.train_weights.get(f).copied().unwrap_or(1.0));
+            }
+            v
         })
         .collect();
-    let manifest = json!({
+    let mut manifest = json!({
         "seed": seed,
         "n": n,
         "train": n_train,
@@ -493,17 +575,25 @@ pub fn generate(n: usize, seed: u64, test_fraction: f64) -> Result<Generated> {
         "test_unseen_combination_only": unseen_combination,
         "families": families,
     });
+    if opts.dev > 0 {
+        manifest["dev"] = json!(opts.dev);
+    }
     Ok(Generated {
         train: ds(train),
         test: ds(test),
+        dev: ds(dev),
         manifest,
     })
 }
 
-/// Write `train.json`, `test.json` and `split.json` into `dir`.
+/// Write `train.json`, `test.json`, `dev.json` (when there is a dev split)
+/// and `split.json` into `dir`.
 pub fn write(g: &Generated, dir: &Path) -> Result<()> {
     g.train.write_study_json(&dir.join("train.json"))?;
     g.test.write_study_json(&dir.join("test.json"))?;
+    if !g.dev.records.is_empty() {
+        g.dev.write_study_json(&dir.join("dev.json"))?;
+    }
     let mut s = serde_json::to_string_pretty(&g.manifest).expect("manifest serializes");
     s.push('\n');
     crate::output::write_atomic(&dir.join("split.json"), s.as_bytes())

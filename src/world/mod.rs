@@ -160,6 +160,16 @@ pub struct GenerateArgs {
     /// Share of the items in the test split.
     #[arg(long, default_value_t = 0.1)]
     pub test_fraction: f64,
+    /// Also write `dev.json`: this many held-out items (unseen phrasings or
+    /// combinations, like the test's, but disjoint from it) for tuning.
+    /// The test split does not change.
+    #[arg(long, default_value_t = 0)]
+    pub dev: usize,
+    /// Weight a family in the training split, `FAMILY=W` (repeatable; 1 where
+    /// not given): a family's training share is proportional to its weight.
+    /// The test and dev splits keep the uniform mix and do not change.
+    #[arg(long = "train-weight", value_name = "FAMILY=W", value_parser = generate::parse_weight)]
+    pub train_weights: Vec<(Family, f64)>,
     /// Output folder.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -170,12 +180,18 @@ pub fn run(cmd: &WorldCmd) -> Result<()> {
     match cmd {
         WorldCmd::Generate(a) => {
             let t = std::time::Instant::now();
-            let g = generate::generate(a.n, a.seed, a.test_fraction)?;
+            let opts = generate::Options {
+                dev: a.dev,
+                train_weights: a.train_weights.iter().copied().collect(),
+                ..generate::Options::new(a.n, a.seed, a.test_fraction)
+            };
+            let g = generate::generate(&opts)?;
             generate::write(&g, &a.out)?;
             eprintln!(
-                "corplex: wrote {} train and {} test items ({} families) to {} in {:.2}s",
+                "corplex: wrote {} train, {} test and {} dev items ({} families) to {} in {:.2}s",
                 g.train.records.len(),
                 g.test.records.len(),
+                g.dev.records.len(),
                 Family::ALL.len(),
                 a.out.display(),
                 t.elapsed().as_secs_f64()

@@ -1,9 +1,9 @@
 //! Every family: the reference plan reaches the goal, an alternative legal
 //! plan that reaches it passes, and perturbed plans fail with the right reason.
 
-use std::collections::{BTreeSet, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashSet};
 
-use super::generate::generate;
+use super::generate::{generate, parse_weight, Options};
 use super::phrasing::{all_phrasings, parse_command};
 use super::state::{pick_step, place_step};
 use super::*;
@@ -430,7 +430,7 @@ fn place_one_and_two() {
 
 #[test]
 fn every_generated_item_reads_back_to_its_plan_and_every_phrasing_occurs() {
-    let g = generate(3000, 7, 0.1).unwrap();
+    let g = generate(&Options::new(3000, 7, 0.1)).unwrap();
     let mut phrasings_seen: BTreeSet<&str> = BTreeSet::new();
     for r in g.train.records.iter().chain(&g.test.records) {
         let fam = r.family.as_deref().unwrap();
@@ -545,4 +545,64 @@ fn tabletop_prompts_are_put_in_canonical_order() {
     assert_eq!(crate::lm::sample::reorder_prompt(&odd, order), odd);
     let kitchen = crate::cost::prompt_text(&names(&["Sponge", "Cup"]), "Wash the cup.");
     assert_eq!(crate::lm::sample::reorder_prompt(&kitchen, order), kitchen);
+}
+
+#[test]
+fn dev_split_and_training_weights_leave_the_test_split_alone() {
+    let base = generate(&Options::new(1500, 11, 0.1)).unwrap();
+    let mut weights = BTreeMap::new();
+    weights.insert(Family::NextTo, 0.25);
+    weights.insert(Family::StackAll, 2.0);
+    let opts = Options {
+        dev: 100,
+        train_weights: weights,
+        ..Options::new(1500, 11, 0.1)
+    };
+    let g = generate(&opts).unwrap();
+    assert_eq!(g.test.records, base.test.records);
+    assert_eq!(g.dev.records.len(), 100);
+    assert_eq!(g.train.records.len(), base.train.records.len());
+    let test: HashSet<String> = g
+        .test
+        .records
+        .iter()
+        .map(|r| r.command.clone() + &r.objects_on_table.join(","))
+        .collect();
+    let train: HashSet<String> = g
+        .train
+        .records
+        .iter()
+        .map(|r| r.command.clone() + &r.objects_on_table.join(","))
+        .collect();
+    for r in &g.dev.records {
+        let k = r.command.clone() + &r.objects_on_table.join(",");
+        assert!(!test.contains(&k) && !train.contains(&k), "{}", r.command);
+    }
+    let share = |d: &crate::cost::Dataset, f: Family| {
+        d.records
+            .iter()
+            .filter(|r| r.family.as_deref() == Some(f.name()))
+            .count()
+    };
+    // next_to keeps about 1/8 of stack_all's share (0.25 / 2), from about 1.
+    let (nt, sa) = (
+        share(&g.train, Family::NextTo),
+        share(&g.train, Family::StackAll),
+    );
+    assert!(nt * 4 < sa, "next_to {nt}, stack_all {sa}");
+    let (nt0, sa0) = (
+        share(&base.train, Family::NextTo),
+        share(&base.train, Family::StackAll),
+    );
+    assert!(nt0 * 2 > sa0, "uniform: next_to {nt0}, stack_all {sa0}");
+    assert!(g.manifest["families"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f["train_weight"] == 0.25));
+    assert!(parse_weight("stack_all=0").is_err());
+    assert!(parse_weight("stacks=1")
+        .unwrap_err()
+        .contains("unknown family"));
+    assert_eq!(parse_weight("corners=1.5").unwrap(), (Family::Corners, 1.5));
 }

@@ -157,3 +157,71 @@ fn long_items_parse_in_linear_time_and_conllu_bom_is_read() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn clusters_are_induced_deterministically_and_feed_a_tagger() {
+    let sh = shared();
+    let dev = sh.join("nlp/ud_english_ewt/en_ewt-ud-dev.conllu");
+    let d = tempfile::tempdir().unwrap();
+    let (a, b) = (d.path().join("a.tsv"), d.path().join("b.tsv"));
+    for out in [&a, &b] {
+        let r = corplex(&[
+            "syntax",
+            "clusters",
+            "--conllu",
+            dev.to_str().unwrap(),
+            "--coarse",
+            "8",
+            "--fine",
+            "32",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    }
+    let text = std::fs::read_to_string(&a).unwrap();
+    assert_eq!(text, std::fs::read_to_string(&b).unwrap(), "deterministic");
+    let c = corplex::syntax::clusters::Clusters::read_tsv(&a).unwrap();
+    assert_eq!((c.coarse, c.fine), (8, 32));
+    // Every word seen 3 times or more in the dev set has classes.
+    assert!(c.map.len() > 1000, "{}", c.map.len());
+    assert!(c.get("the").is_some() && c.get("0").is_some());
+    // A tagger trained with them keeps them (one epoch on the dev set).
+    let model = d.path().join("tagger.bin");
+    let r = corplex(&[
+        "syntax",
+        "train",
+        "tagger",
+        "--train",
+        dev.to_str().unwrap(),
+        "--dev",
+        dev.to_str().unwrap(),
+        "--epochs",
+        "1",
+        "--clusters",
+        a.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let t: corplex::syntax::Tagger = corplex::syntax::load(&model).unwrap();
+    assert_eq!(t.clusters(), &c);
+    // A malformed line is named.
+    std::fs::write(&b, "# coarse=8 fine=32\nthe\t1\t99\n").unwrap();
+    let r = corplex(&[
+        "syntax",
+        "train",
+        "tagger",
+        "--train",
+        dev.to_str().unwrap(),
+        "--dev",
+        dev.to_str().unwrap(),
+        "--clusters",
+        b.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(!r.status.success());
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(e.contains("b.tsv:2") && e.contains("`fine`"), "{e}");
+}

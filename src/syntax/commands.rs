@@ -12,6 +12,7 @@ use serde::Serialize;
 use crate::corpus::{self, CorpusSpec, Item};
 use crate::doc::Doc;
 use crate::error::{Error, Result};
+use crate::syntax::clusters::{self, Clusters};
 use crate::syntax::conllu::{self, Sentence};
 use crate::syntax::{models_dir, save, Parser, Pipeline, Tagger};
 
@@ -24,6 +25,33 @@ pub enum SyntaxCmd {
     Eval(EvalArgs),
     /// Tag and parse text (a corpus spec, or lines on stdin) into CoNLL-U.
     Parse(ParseArgs),
+    /// Induce word classes from raw text for the tagger's cluster features.
+    Clusters(ClustersArgs),
+}
+
+/// `corplex syntax clusters`
+#[derive(Debug, Args)]
+pub struct ClustersArgs {
+    /// Corpora (`[NAME=]PATH[#FIELD]`), tokenized and sentence-split by corplex.
+    pub specs: Vec<String>,
+    /// CoNLL-U files whose word forms are used as they are (repeatable).
+    #[arg(long)]
+    pub conllu: Vec<PathBuf>,
+    /// Output TSV (`word, coarse, fine`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Coarse class count.
+    #[arg(long, default_value_t = 64)]
+    pub coarse: usize,
+    /// Fine class count.
+    #[arg(long, default_value_t = 256)]
+    pub fine: usize,
+    /// Words seen fewer times get no class.
+    #[arg(long, default_value_t = 3)]
+    pub min_count: u32,
+    /// Most passes of the exchange algorithm per clustering.
+    #[arg(long, default_value_t = 15)]
+    pub iterations: usize,
 }
 
 /// Which model to train.
@@ -69,6 +97,15 @@ pub struct TrainArgs {
     /// Drop averaged weights smaller than this (model size).
     #[arg(long, default_value_t = 0.01)]
     pub prune: f32,
+    /// Word classes (`syntax clusters`) for the cluster features; the model
+    /// stores them. Parser: also used by the jackknife taggers.
+    #[arg(long, value_name = "TSV")]
+    pub clusters: Option<PathBuf>,
+    /// Parser only: give the parser cluster features too (by default only
+    /// the jackknife taggers use `--clusters`; with classes induced from
+    /// EWT alone they cost 0.08 dev UAS).
+    #[arg(long)]
+    pub parser_clusters: bool,
 }
 
 /// `corplex syntax eval`
@@ -111,7 +148,13 @@ fn bar(len: u64, msg: &str) -> ProgressBar {
 
 /// Tags predicted by taggers trained on the other folds (jackknifing), so
 /// the parser trains on tags as noisy as those it will see.
-fn jackknife_tags(train: &[Sentence], folds: usize, epochs: usize, seed: u64) -> Vec<Vec<String>> {
+fn jackknife_tags(
+    train: &[Sentence],
+    clusters: &Clusters,
+    folds: usize,
+    epochs: usize,
+    seed: u64,
+) -> Vec<Vec<String>> {
     let mut tags: Vec<Vec<String>> = vec![Vec::new(); train.len()];
     let pb = bar(folds as u64, "jackknife taggers");
     for k in 0..folds {
@@ -122,7 +165,15 @@ fn jackknife_tags(train: &[Sentence], folds: usize, epochs: usize, seed: u64) ->
             .map(|(_, s)| s.clone())
             .collect();
         let held: Vec<usize> = (0..train.len()).filter(|i| i % folds == k).collect();
-        let (t, _) = Tagger::train(&rest, &[], epochs, seed + k as u64, 0.01, |_, _| {});
+        let (t, _) = Tagger::train(
+            &rest,
+            &[],
+            clusters,
+            epochs,
+            seed + k as u64,
+            0.01,
+            |_, _| {},
+        );
         let out: Vec<(usize, Vec<String>)> = held
             .par_iter()
             .map(|&i| {
@@ -153,6 +204,10 @@ fn train(args: &TrainArgs) -> Result<()> {
         train.len(),
         dev.len()
     );
+    let clusters = match &args.clusters {
+        Some(p) => Clusters::read_tsv(p)?,
+        None => Clusters::default(),
+    };
     let pb = bar(args.epochs as u64, "epochs");
     let t0 = Instant::now();
     match args.which {
@@ -160,6 +215,7 @@ fn train(args: &TrainArgs) -> Result<()> {
             let (t, hist) = Tagger::train(
                 &train,
                 &dev,
+                &clusters,
                 args.epochs,
                 args.seed,
                 args.prune,
@@ -195,9 +251,15 @@ fn train(args: &TrainArgs) -> Result<()> {
                 .clone()
                 .unwrap_or_else(|| models_dir().join("tagger.bin"));
             let tagger: Tagger = crate::syntax::load(&tagger_path)?;
+            let parser_clusters = if args.parser_clusters {
+                clusters.clone()
+            } else {
+                Clusters::default()
+            };
             let mut train = train;
             if args.folds > 1 {
-                let tags = jackknife_tags(&train, args.folds, args.fold_epochs, args.seed);
+                let tags =
+                    jackknife_tags(&train, &clusters, args.folds, args.fold_epochs, args.seed);
                 for (s, t) in train.iter_mut().zip(tags) {
                     for (w, x) in s.words.iter_mut().zip(t) {
                         w.xpos = x;
@@ -219,6 +281,7 @@ fn train(args: &TrainArgs) -> Result<()> {
             let (p, hist) = Parser::train(
                 &train,
                 &dev,
+                &parser_clusters,
                 args.epochs,
                 args.seed,
                 args.prune,
@@ -428,5 +491,63 @@ pub fn run(cmd: &SyntaxCmd) -> Result<()> {
             Ok(())
         }
         SyntaxCmd::Parse(a) => parse(a),
+        SyntaxCmd::Clusters(a) => induce_clusters(a),
     }
+}
+
+fn induce_clusters(args: &ClustersArgs) -> Result<()> {
+    use crate::syntax::tagger::norm;
+    let t0 = Instant::now();
+    let mut sents: Vec<Vec<String>> = Vec::new();
+    for p in &args.conllu {
+        for s in conllu::read_file(p)? {
+            sents.push(s.words.iter().map(|w| norm(&w.form)).collect());
+        }
+    }
+    let mut texts: Vec<String> = Vec::new();
+    for s in &args.specs {
+        let spec: CorpusSpec = s.parse()?;
+        corpus::read_spec(&spec, &Default::default(), None, &mut |it: Item| {
+            texts.push(it.text.to_string());
+            Ok(())
+        })?;
+    }
+    let from_text: Vec<Vec<Vec<String>>> = texts
+        .into_par_iter()
+        .map(|t| {
+            let d = Doc::new(t);
+            d.sents
+                .iter()
+                .map(|&(a, b)| (a..b).map(|i| norm(d.token_text(i as usize))).collect())
+                .collect()
+        })
+        .collect();
+    sents.extend(from_text.into_iter().flatten());
+    if sents.is_empty() {
+        return Err(Error::Usage(
+            "no text: give corpus specs or --conllu files".into(),
+        ));
+    }
+    let tokens: usize = sents.iter().map(Vec::len).sum();
+    eprintln!(
+        "corplex: {} sentences, {tokens} tokens; inducing {} and {} classes",
+        sents.len(),
+        args.coarse,
+        args.fine
+    );
+    let opts = clusters::Options {
+        coarse: args.coarse,
+        fine: args.fine,
+        min_count: args.min_count,
+        iterations: args.iterations,
+    };
+    let c = clusters::induce(&sents, &opts)?;
+    c.write_tsv(&args.out)?;
+    eprintln!(
+        "corplex: wrote {} words to {} in {:.1}s",
+        c.map.len(),
+        args.out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
 }

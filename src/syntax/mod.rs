@@ -3,8 +3,10 @@
 //!
 //! Stages: [`tagger`] (XPOS + UPOS) → [`parser`] (heads + UD labels) →
 //! [`tree`] (depth, tree styles). [`conllu`] reads and writes treebanks;
-//! [`perceptron`] is the shared learner.
+//! [`perceptron`] is the shared learner; [`clusters`] induces the word
+//! classes the tagger's features use from raw text.
 
+pub mod clusters;
 pub mod commands;
 pub mod conllu;
 pub mod parser;

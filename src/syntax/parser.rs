@@ -7,7 +7,9 @@
 //! (s1 → s0). Non-projective gold trees are projectivized (arcs lifted to
 //! the head's head) for training. Features follow Zhang & Nivre (2011):
 //! words, tags, children, labels, distance and valency around s0, s1, s2,
-//! b0, b1, b2.
+//! b0, b1, b2; with word classes ([`super::clusters`]), also the classes
+//! of s0, s1, b0, b1 and their pairs with tags and words (Koo, Carreras &
+//! Collins 2008).
 
 use std::time::Instant;
 
@@ -16,8 +18,9 @@ use rand::SeedableRng;
 use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
 
+use crate::syntax::clusters::Clusters;
 use crate::syntax::conllu::Sentence;
-use crate::syntax::perceptron::{argmax, feat, hash_str, Model, Trainer};
+use crate::syntax::perceptron::{argmax, feat, hash_str, mix, Model, Trainer};
 
 const NONE: usize = usize::MAX;
 
@@ -27,6 +30,8 @@ pub struct Parser {
     /// Dependency labels; index 0 is `root`.
     pub labels: Vec<String>,
     model: Model,
+    /// Word classes of the cluster features (empty: none).
+    clusters: Clusters,
 }
 
 /// One parse: head index per word (the root points at itself) and label.
@@ -166,16 +171,39 @@ pub fn projectivize(heads: &mut [usize]) {
 struct Ctx {
     words: Vec<u64>,
     tags: Vec<u64>,
+    /// Fine and coarse class hashes per word (`None` without clusters).
+    cls: Option<Vec<[u64; 2]>>,
 }
 
 const H_NONE: u64 = 0x6e6f6e65;
 const H_ROOT: u64 = 0x726f6f74;
+const H_NOCLASS: u64 = 0x6e6f636c;
 
 impl Ctx {
-    fn new(words: &[&str], tags: &[&str]) -> Ctx {
+    fn new(words: &[&str], tags: &[&str], clusters: &Clusters) -> Ctx {
+        let cls = (!clusters.map.is_empty()).then(|| {
+            words
+                .iter()
+                .map(|w| match clusters.get(&crate::syntax::tagger::norm(w)) {
+                    Some((c, f)) => [mix(f as u64 + 0xc1), mix((c as u64 + 0xc2) << 20)],
+                    None => [H_NOCLASS, H_NOCLASS],
+                })
+                .collect()
+        });
         Ctx {
             words: words.iter().map(|w| hash_str(&norm_word(w))).collect(),
             tags: tags.iter().map(|t| hash_str(t)).collect(),
+            cls,
+        }
+    }
+    /// Fine (`k = 0`) or coarse (`k = 1`) class of position `i`.
+    #[inline]
+    fn c(&self, i: usize, n: usize, k: usize) -> u64 {
+        match &self.cls {
+            None => H_NONE,
+            Some(_) if i == NONE => H_NONE,
+            Some(_) if i == n => H_ROOT,
+            Some(c) => c[i][k],
         }
     }
     #[inline]
@@ -336,6 +364,27 @@ fn features(st: &State, cx: &Ctx, out: &mut Vec<u64>) {
         feat(86, &[ws0, lab(s0l), lab(s0r)]),
         feat(87, &[ts0, lab(s0l), lab(s0r)]),
     ]);
+    if cx.cls.is_some() {
+        let c = |i, k| cx.c(i, n, k);
+        let (cs0, cb0, cs1, cb1) = (c(s0, 0), c(b0, 0), c(s1, 0), c(b1, 0));
+        out.extend_from_slice(&[
+            feat(100, &[cs0]),
+            feat(101, &[cb0]),
+            feat(102, &[cs1]),
+            feat(103, &[cb1]),
+            feat(104, &[c(s0, 1), c(b0, 1)]),
+            feat(105, &[cs0, cb0]),
+            feat(106, &[cs0, tb0]),
+            feat(107, &[ts0, cb0]),
+            feat(108, &[cs0, wb0]),
+            feat(109, &[ws0, cb0]),
+            feat(110, &[cs1, cs0]),
+            feat(111, &[cb0, cb1]),
+            feat(112, &[cs0, cb0, d]),
+            feat(113, &[c(s0, 1), c(s0l, 1), c(b0, 1)]),
+            feat(114, &[c(s0, 1), c(s0r, 1), c(b0, 1)]),
+        ]);
+    }
 }
 
 /// Zero-cost transitions (as a predicate over classes) in the arc-hybrid
@@ -423,7 +472,7 @@ impl Parser {
     /// Parse one sentence from its words and XPOS tags.
     pub fn parse(&self, words: &[&str], tags: &[&str]) -> Parse {
         let n = words.len();
-        let cx = Ctx::new(words, tags);
+        let cx = Ctx::new(words, tags, &self.clusters);
         let mut st = State::new(n);
         let mut feats = Vec::with_capacity(80);
         let mut scores = Vec::new();
@@ -453,10 +502,19 @@ impl Parser {
         self.model.n_features()
     }
 
-    /// Train on sentences whose XPOS column holds the tags to parse from.
+    /// Word classes the parser uses (empty without clusters).
+    pub fn clusters(&self) -> &Clusters {
+        &self.clusters
+    }
+
+    /// Train on sentences whose XPOS column holds the tags to parse from;
+    /// with non-empty `clusters` the cluster features are used, and the
+    /// classes are stored in the model.
+    #[allow(clippy::too_many_arguments)]
     pub fn train(
         train: &[Sentence],
         dev: &[Sentence],
+        clusters: &Clusters,
         epochs: usize,
         seed: u64,
         prune: f32,
@@ -511,7 +569,7 @@ impl Parser {
                 let n = s.words.len();
                 let forms: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
                 let tags: Vec<&str> = s.words.iter().map(|w| w.xpos.as_str()).collect();
-                let cx = Ctx::new(&forms, &tags);
+                let cx = Ctx::new(&forms, &tags, clusters);
                 let (gh, gl) = &golds[si];
                 let mut st = State::new(n);
                 while !st.done() {
@@ -536,6 +594,7 @@ impl Parser {
             let parser = Parser {
                 labels: labels.clone(),
                 model: trainer.finish(prune),
+                clusters: clusters.clone(),
             };
             let (uas, las) =
                 parser.evaluate(dev, |s| s.words.iter().map(|w| w.xpos.clone()).collect());

@@ -2,7 +2,9 @@
 //!
 //! Classes are the (XPOS, UPOS) pairs seen in training. Features: the word,
 //! affixes, shape, neighbouring words and their affixes and shapes, the two
-//! previous predicted tags and their combinations with the word. Frequent
+//! previous predicted tags and their combinations with the word, and the
+//! coarse and fine word classes ([`super::clusters`]) of the word and its
+//! neighbours when the tagger was trained with clusters. Frequent
 //! unambiguous words are tagged from a tag dictionary.
 
 use std::time::Instant;
@@ -12,8 +14,9 @@ use rand::SeedableRng;
 use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
 
+use crate::syntax::clusters::Clusters;
 use crate::syntax::conllu::Sentence;
-use crate::syntax::perceptron::{argmax, feat, hash_str, Model, Trainer};
+use crate::syntax::perceptron::{argmax, feat, hash_str, mix, Model, Trainer};
 
 /// A trained tagger.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -24,6 +27,8 @@ pub struct Tagger {
     /// Hash of each class's XPOS (the previous-tag features).
     class_hash: Vec<u64>,
     model: Model,
+    /// Word classes of the cluster features (empty: none).
+    clusters: Clusters,
 }
 
 /// Per-token hashed strings the features use.
@@ -34,9 +39,13 @@ struct Tok {
     shape: u64,
     suf: [u64; 4],
     pre: [u64; 3],
+    /// Coarse and fine word class (a fixed "none" hash without one).
+    cl: [u64; 2],
 }
 
-fn norm(w: &str) -> String {
+/// The tagger's normal form of a word: lowercased, digits as `0`, long
+/// numbers as `!DIGITS` (the key of the word features and the clusters).
+pub fn norm(w: &str) -> String {
     if w.chars().next().is_some_and(|c| c.is_ascii_digit()) {
         let s: String = w
             .chars()
@@ -88,10 +97,11 @@ fn edge(name: &str) -> Tok {
         shape: h,
         suf: [h; 4],
         pre: [h; 3],
+        cl: [h; 2],
     }
 }
 
-fn features(toks: &[Tok], i: usize, p1: u64, p2: u64, out: &mut Vec<u64>) {
+fn features(toks: &[Tok], i: usize, p1: u64, p2: u64, with_clusters: bool, out: &mut Vec<u64>) {
     out.clear();
     let start = edge("-START-");
     let end = edge("-END-");
@@ -140,19 +150,37 @@ fn features(toks: &[Tok], i: usize, p1: u64, p2: u64, out: &mut Vec<u64>) {
         feat(28, &[n2.suf[2]]),
         feat(29, &[p1, w.suf[2]]),
     ]);
+    if with_clusters {
+        out.extend_from_slice(&[
+            feat(30, &[w.cl[0]]),
+            feat(31, &[w.cl[1]]),
+            feat(32, &[m1.cl[1]]),
+            feat(33, &[n1.cl[1]]),
+            feat(34, &[n2.cl[0]]),
+            feat(35, &[p1, w.cl[1]]),
+            feat(36, &[w.cl[1], n1.cl[1]]),
+            feat(37, &[m1.cl[0], w.cl[0], n1.cl[0]]),
+            feat(38, &[w.cl[1], w.suf[2]]),
+        ]);
+    }
 }
 
-fn prepare(words: &[&str]) -> Vec<Tok> {
+fn prepare(words: &[&str], clusters: &Clusters) -> Vec<Tok> {
+    let none = [hash_str("-NOCLASS-"), hash_str("-NOCLASS-")];
     words
         .iter()
         .map(|w| {
             let n = norm(w);
+            let cl = clusters.get(&n).map_or(none, |(a, b)| {
+                [mix(a as u64 + 0x51), mix((b as u64) << 20 ^ 0x5e)]
+            });
             Tok {
                 raw: hash_str(w),
                 norm: hash_str(&n),
                 shape: hash_str(&shape(w)),
                 suf: [1, 2, 3, 4].map(|k| hash_str(suffix(&n, k))),
                 pre: [1, 2, 3].map(|k| hash_str(prefix(&n, k))),
+                cl,
             }
         })
         .collect()
@@ -174,7 +202,8 @@ pub struct EpochScore {
 impl Tagger {
     /// Tag a sentence: class indices.
     pub fn tag(&self, words: &[&str]) -> Vec<u16> {
-        let toks = prepare(words);
+        let toks = prepare(words, &self.clusters);
+        let with_clusters = !self.clusters.map.is_empty();
         let start = hash_str("-START-");
         let mut out: Vec<u16> = Vec::with_capacity(words.len());
         let mut feats = Vec::with_capacity(32);
@@ -194,7 +223,7 @@ impl Tagger {
             } else {
                 start
             };
-            features(&toks, i, p1, p2, &mut feats);
+            features(&toks, i, p1, p2, with_clusters, &mut feats);
             self.model.scores(&feats, &mut scores);
             out.push(argmax(&scores, |_| true).unwrap_or(0) as u16);
         }
@@ -239,11 +268,19 @@ impl Tagger {
         )
     }
 
+    /// Word classes the tagger uses (empty without clusters).
+    pub fn clusters(&self) -> &Clusters {
+        &self.clusters
+    }
+
     /// Train on `train`, scoring `dev` after each epoch; the epoch with the
-    /// best dev XPOS+UPOS is kept.
+    /// best dev XPOS+UPOS is kept. With non-empty `clusters` the cluster
+    /// features are used, and the classes are stored in the model.
+    #[allow(clippy::too_many_arguments)]
     pub fn train(
         train: &[Sentence],
         dev: &[Sentence],
+        clusters: &Clusters,
         epochs: usize,
         seed: u64,
         prune: f32,
@@ -281,6 +318,7 @@ impl Tagger {
         let class_hash: Vec<u64> = classes.iter().map(|(x, _)| hash_str(x)).collect();
         let start = hash_str("-START-");
         let mut trainer = Trainer::new(classes.len());
+        let with_clusters = !clusters.map.is_empty();
         let mut order: Vec<usize> = (0..train.len()).collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut feats = Vec::with_capacity(32);
@@ -294,7 +332,7 @@ impl Tagger {
             for &si in &order {
                 let s = &train[si];
                 let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
-                let toks = prepare(&words);
+                let toks = prepare(&words, clusters);
                 let mut prev: Vec<u16> = Vec::with_capacity(words.len());
                 for (i, w) in s.words.iter().enumerate() {
                     let gold = class_of[&(w.xpos.clone(), w.upos.clone())];
@@ -312,7 +350,7 @@ impl Tagger {
                     } else {
                         start
                     };
-                    features(&toks, i, p1, p2, &mut feats);
+                    features(&toks, i, p1, p2, with_clusters, &mut feats);
                     trainer.scores(&feats, &mut scores);
                     let guess = argmax(&scores, |_| true).unwrap_or(0);
                     trainer.tick();
@@ -327,6 +365,7 @@ impl Tagger {
                 tagdict: tagdict.clone(),
                 class_hash: class_hash.clone(),
                 model: trainer.finish(prune),
+                clusters: clusters.clone(),
             };
             let (du, dx) = tagger.evaluate(dev);
             let score = EpochScore {

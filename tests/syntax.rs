@@ -188,39 +188,35 @@ fn clusters_are_induced_deterministically_and_feed_a_tagger() {
     assert!(c.get("the").is_some() && c.get("0").is_some());
     // A tagger trained with them keeps them (one epoch on the dev set).
     let model = d.path().join("tagger.bin");
-    let r = corplex(&[
-        "syntax",
-        "train",
-        "tagger",
-        "--train",
-        dev.to_str().unwrap(),
-        "--dev",
-        dev.to_str().unwrap(),
-        "--epochs",
-        "1",
-        "--clusters",
-        a.to_str().unwrap(),
-        "--out",
-        model.to_str().unwrap(),
-    ]);
+    let train = |clusters: &std::path::Path| {
+        let (dev, cl, m) = (
+            dev.to_str().unwrap(),
+            clusters.to_str().unwrap(),
+            model.to_str().unwrap(),
+        );
+        corplex(&[
+            "syntax",
+            "train",
+            "tagger",
+            "--train",
+            dev,
+            "--dev",
+            dev,
+            "--epochs",
+            "1",
+            "--clusters",
+            cl,
+            "--out",
+            m,
+        ])
+    };
+    let r = train(&a);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let t: corplex::syntax::Tagger = corplex::syntax::load(&model).unwrap();
     assert_eq!(t.clusters(), &c);
     // A malformed line is named.
     std::fs::write(&b, "# coarse=8 fine=32\nthe\t1\t99\n").unwrap();
-    let r = corplex(&[
-        "syntax",
-        "train",
-        "tagger",
-        "--train",
-        dev.to_str().unwrap(),
-        "--dev",
-        dev.to_str().unwrap(),
-        "--clusters",
-        b.to_str().unwrap(),
-        "--out",
-        model.to_str().unwrap(),
-    ]);
+    let r = train(&b);
     assert!(!r.status.success());
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(e.contains("b.tsv:2") && e.contains("`fine`"), "{e}");

@@ -426,6 +426,19 @@ fn load_pipeline(dir: Option<&Path>) -> Result<(Pipeline, f64)> {
     Ok((p, t0.elapsed().as_secs_f64()))
 }
 
+/// The items' texts of corpus specs, in order.
+fn read_texts(specs: &[String]) -> Result<Vec<String>> {
+    let mut texts = Vec::new();
+    for s in specs {
+        let spec: CorpusSpec = s.parse()?;
+        corpus::read_spec(&spec, &Default::default(), None, &mut |it: Item| {
+            texts.push(it.text.to_string());
+            Ok(())
+        })?;
+    }
+    Ok(texts)
+}
+
 fn parse(args: &ParseArgs) -> Result<()> {
     let (pipe, _) = load_pipeline(args.models.as_deref())?;
     let mut texts: Vec<String> = Vec::new();
@@ -437,13 +450,7 @@ fn parse(args: &ParseArgs) -> Result<()> {
             }
         }
     } else {
-        for s in &args.specs {
-            let spec: CorpusSpec = s.parse()?;
-            corpus::read_spec(&spec, &Default::default(), None, &mut |it: Item| {
-                texts.push(it.text.to_string());
-                Ok(())
-            })?;
-        }
+        texts = read_texts(&args.specs)?;
     }
     let docs: Vec<Doc> = texts
         .into_par_iter()
@@ -504,14 +511,7 @@ fn induce_clusters(args: &ClustersArgs) -> Result<()> {
             sents.push(s.words.iter().map(|w| norm(&w.form)).collect());
         }
     }
-    let mut texts: Vec<String> = Vec::new();
-    for s in &args.specs {
-        let spec: CorpusSpec = s.parse()?;
-        corpus::read_spec(&spec, &Default::default(), None, &mut |it: Item| {
-            texts.push(it.text.to_string());
-            Ok(())
-        })?;
-    }
+    let texts = read_texts(&args.specs)?;
     let from_text: Vec<Vec<Vec<String>>> = texts
         .into_par_iter()
         .map(|t| {

@@ -165,13 +165,22 @@ fn features(toks: &[Tok], i: usize, p1: u64, p2: u64, with_clusters: bool, out: 
     }
 }
 
+/// Class hash of a word without a class (and of every word without clusters).
+const NO_CLASS: [u64; 2] = [0x6e6f_636c_6173_7301, 0x6e6f_636c_6173_7302];
+
 fn prepare(words: &[&str], clusters: &Clusters) -> Vec<Tok> {
-    let none = [hash_str("-NOCLASS-"), hash_str("-NOCLASS-")];
+    let with_clusters = !clusters.map.is_empty();
     words
         .iter()
         .map(|w| {
             let n = norm(w);
-            let cl = clusters.get(&n).map_or(none, |(a, b)| {
+            // No lookup on the hot path of a tagger trained without clusters.
+            let class = if with_clusters {
+                clusters.get(&n)
+            } else {
+                None
+            };
+            let cl = class.map_or(NO_CLASS, |(a, b)| {
                 [mix(a as u64 + 0x51), mix((b as u64) << 20 ^ 0x5e)]
             });
             Tok {

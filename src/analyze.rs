@@ -97,11 +97,11 @@ pub struct CorpusResult {
     pub accumulator: Accumulator,
 }
 
-/// Tag and parse a tokenized `doc` when the context has a pipeline, then
-/// add it to `acc`.
+/// Tag a tokenized `doc` when the context has a pipeline (and parse it
+/// when depth is asked for), then add it to `acc`.
 fn add_doc(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) {
     if let Some(p) = cx.pipeline {
-        p.annotate(doc);
+        p.annotate_with(doc, cx.groups.syntax);
     }
     acc.add(doc, cx);
 }

@@ -8,6 +8,7 @@ fn main() {
         corplex::lm::flush_denormals();
     }
     let cli = corplex::cli::Cli::parse();
+    quiet_on_closed_pipe(&cli.command);
     if let Err(e) = corplex::cli::run(cli) {
         eprintln!("corplex: error: {e}");
         std::process::exit(e.exit_code());
@@ -34,4 +35,28 @@ fn tune_allocator() {
         libc::mallopt(libc::M_MMAP_MAX, 0);
         libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
     }
+}
+
+/// `corplex … | head` should end quietly when `head` closes the pipe, as
+/// other Unix tools do, instead of panicking in `println!`: commands that
+/// only write files and standard output get the default SIGPIPE action
+/// back. The network commands keep Rust's default (SIGPIPE ignored), so a
+/// client or server closing its socket is an error they handle, never a
+/// kill.
+fn quiet_on_closed_pipe(command: &corplex::cli::Command) {
+    use corplex::cli::Command as C;
+    let network = matches!(
+        command,
+        C::Serve(_) | C::ServeBench(_) | C::Generate { .. } | C::Bench(_)
+    );
+    #[cfg(unix)]
+    if !network {
+        // SAFETY: restores a signal's default action before any other
+        // thread exists.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = network;
 }

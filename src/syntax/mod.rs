@@ -9,6 +9,7 @@
 pub mod clusters;
 pub mod commands;
 pub mod conllu;
+pub mod hugebuf;
 pub mod parser;
 pub mod perceptron;
 pub mod tagger;
@@ -182,6 +183,13 @@ impl Pipeline {
 
     /// Tag and parse every sentence of a document, filling its syntax layer.
     pub fn annotate(&self, doc: &mut Doc) {
+        self.annotate_with(doc, true)
+    }
+
+    /// Tag every sentence of a document and, with `parse`, parse it too;
+    /// without, every word is left as its own root (label 0), for metrics
+    /// that read only the tags.
+    pub fn annotate_with(&self, doc: &mut Doc, parse: bool) {
         let n = doc.tokens.len();
         let mut syn = crate::doc::Syntax {
             tags: Vec::with_capacity(n),
@@ -216,6 +224,14 @@ impl Pipeline {
                 Some(t) => t.clone(),
                 None => self.tagger.tag(&words),
             };
+            if !parse {
+                for (k, &t) in tags.iter().enumerate() {
+                    syn.tags.push(t);
+                    syn.heads.push((a + k) as u32);
+                    syn.labels.push(0);
+                }
+                continue;
+            }
             let xpos: Vec<&str> = tags.iter().map(|&t| self.tagger.xpos(t)).collect();
             let p = self.parser.parse(&words, &xpos);
             for (k, &t) in tags.iter().enumerate() {

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::syntax::clusters::Clusters;
 use crate::syntax::conllu::Sentence;
-use crate::syntax::perceptron::{argmax, feat, hash_str, mix, Model, Trainer};
+use crate::syntax::perceptron::{argmax, argmax_fixed, feat, hash_str, mix, Model, Trainer};
 
 const NONE: usize = usize::MAX;
 
@@ -477,9 +477,18 @@ impl Parser {
         let mut feats = Vec::with_capacity(80);
         let mut scores = Vec::new();
         while !st.done() {
-            features(&st, &cx, &mut feats);
-            self.model.scores(&feats, &mut scores);
-            let c = argmax(&scores, valid_pred(&st)).expect("a valid transition exists until done");
+            let c = if st.stack.is_empty() {
+                // the only valid move: SHIFT
+                0
+            } else if st.b == n && st.stack.len() == 1 {
+                // the only valid move: LEFT-root onto ROOT
+                1
+            } else {
+                features(&st, &cx, &mut feats);
+                self.model.scores_fixed(&feats, &mut scores);
+                argmax_fixed(&scores, valid_pred(&st))
+                    .expect("a valid transition exists until done")
+            };
             st.apply(c);
         }
         let heads = (0..n)

@@ -12,6 +12,8 @@ use std::hash::Hasher;
 use rustc_hash::{FxHashMap, FxHasher};
 use serde::{Deserialize, Serialize};
 
+use crate::syntax::hugebuf::HugeBuf;
+
 /// Hash a string once (per token), for use as a feature part.
 #[inline]
 pub fn hash_str(s: &str) -> u64 {
@@ -136,34 +138,102 @@ impl Trainer {
     }
 }
 
-/// A trained, averaged model: an open-addressing table from feature hash
-/// to a row of `(class, weight)` entries; long rows are also kept dense and
-/// summed with SIMD. Scoring prefetches every slot and row before summing,
-/// so the memory accesses of one prediction overlap.
+/// A trained, averaged model: open-addressing tables from feature hash to
+/// a row of `(class, weight)` entries.
+///
+/// For scoring, the weights are fixed-point: `i16` with one scale per model
+/// (`32767 / max |w|`, a resolution of about 0.1 % of the median weight),
+/// summed exactly in `i32`, so the sums do not depend on the order of
+/// addition, and a prediction touches half the memory of `f32` weights
+/// (the parser reads ~35 dense rows per transition). Long rows (frequent
+/// features: mostly tag templates) are kept dense and summed 16 classes at
+/// a time. Scoring prefetches every slot and row before summing, so the
+/// memory accesses of one prediction overlap. The stored form keeps the
+/// `f32` weights.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(from = "ModelData", into = "ModelData")]
 pub struct Model {
     /// Number of classes.
     pub n_classes: usize,
-    mask: usize,
-    slots: Vec<Slot>,
+    /// Feature → row.
+    table: Table,
+    /// The averaged weights, as stored.
     entries: Vec<(u16, f32)>,
-    dense: Vec<f32>,
+    /// `entries` in fixed point.
+    q_entries: HugeBuf<(u16, i16)>,
+    /// Dense rows in fixed point, `stride` each.
+    q_dense: HugeBuf<i16>,
+    /// `n_classes` rounded up to a multiple of [`LANES`].
+    stride: usize,
+    /// Weight of one fixed-point unit.
+    unit: f32,
+    /// For each dense row, where its entries start in `entries`.
+    dense_src: Vec<u32>,
     len: usize,
 }
 
-/// One table slot (key 0 = empty).
+/// One table slot (key 0 = empty): a sparse row of `len` entries at
+/// `start` of `q_entries` or, with the [`DENSE`] bit in `len`, a dense row
+/// at `start` of `q_dense`.
 #[derive(Debug, Clone, Copy, Default)]
 struct Slot {
     key: u64,
     start: u32,
     len: u32,
-    /// Offset of the dense row, or `NO_DENSE`.
-    dense: u32,
 }
 
-const NO_DENSE: u32 = u32::MAX;
-/// Rows with at least this many entries are also stored dense.
+/// Linear-probing hash table of slots, at most half full.
+#[derive(Debug, Clone, Default)]
+struct Table {
+    mask: usize,
+    slots: HugeBuf<Slot>,
+}
+
+impl Table {
+    fn with_keys(n: usize) -> Table {
+        let cap = (n * 2).next_power_of_two().max(16);
+        Table {
+            mask: cap - 1,
+            slots: HugeBuf::filled(cap, Slot::default()),
+        }
+    }
+
+    fn insert(&mut self, s: Slot) {
+        let mut i = (s.key as usize) & self.mask;
+        while self.slots[i].key != 0 && self.slots[i].key != s.key {
+            i = (i + 1) & self.mask;
+        }
+        self.slots[i] = s;
+    }
+
+    #[inline(always)]
+    fn prefetch(&self, k: u64) {
+        prefetch(&self.slots[(k as usize) & self.mask]);
+    }
+
+    #[inline]
+    fn find(&self, k: u64) -> Option<Slot> {
+        let mut i = (k as usize) & self.mask;
+        loop {
+            let s = self.slots[i];
+            if s.key == k {
+                return Some(s);
+            }
+            if s.key == 0 {
+                return None;
+            }
+            i = (i + 1) & self.mask;
+        }
+    }
+
+    fn iter(&self) -> impl Iterator<Item = &Slot> {
+        self.slots.iter().filter(|s| s.key != 0)
+    }
+}
+
+/// Marks a dense row in [`Slot::len`].
+const DENSE: u32 = 1 << 31;
+/// Rows with at least this many entries are stored dense.
 const DENSE_MIN: usize = 12;
 
 /// The stored form of a [`Model`]: rows sorted by feature.
@@ -186,38 +256,53 @@ fn slot_key(k: u64) -> u64 {
 
 impl From<ModelData> for Model {
     fn from(d: ModelData) -> Model {
-        let cap = (d.keys.len() * 2).next_power_of_two().max(16);
-        let mask = cap - 1;
-        let mut slots = vec![Slot::default(); cap];
-        let mut dense = Vec::new();
         let nc = d.n_classes;
+        let stride = nc.div_ceil(LANES) * LANES;
+        let max = d.entries.iter().map(|e| e.1.abs()).fold(0.0f32, f32::max);
+        let unit = if max > 0.0 { max / 32767.0 } else { 1.0 };
+        let q = |w: f32| (w / unit).round().clamp(-32767.0, 32767.0) as i16;
+        let q_entries: Vec<(u16, i16)> = d.entries.iter().map(|&(c, w)| (c, q(w))).collect();
+        let is_dense = |&(s, n): &(u32, u32)| {
+            n as usize >= DENSE_MIN.min(nc.max(1))
+                && d.entries[s as usize..(s + n) as usize]
+                    .iter()
+                    .all(|e| (e.0 as usize) < nc)
+        };
+        let n_dense = d.rows.iter().filter(|r| is_dense(r)).count();
+        let mut table = Table::with_keys(d.keys.len());
+        let mut q_dense = Vec::with_capacity(n_dense * stride);
+        let mut dense_src = Vec::with_capacity(n_dense);
         for (k, &(s, n)) in d.keys.iter().zip(&d.rows) {
-            let k = slot_key(*k);
-            let mut i = (k as usize) & mask;
-            while slots[i].key != 0 && slots[i].key != k {
-                i = (i + 1) & mask;
-            }
-            let mut off = NO_DENSE;
-            if n as usize >= DENSE_MIN.min(nc.max(1)) {
-                off = dense.len() as u32;
-                dense.resize(dense.len() + nc, 0.0);
+            let key = slot_key(*k);
+            if is_dense(&(s, n)) {
+                let off = q_dense.len();
+                dense_src.push(s);
+                q_dense.resize(off + stride, 0);
                 for &(c, w) in &d.entries[s as usize..(s + n) as usize] {
-                    dense[off as usize + c as usize] = w;
+                    q_dense[off + c as usize] = q(w);
                 }
+                table.insert(Slot {
+                    key,
+                    start: off as u32,
+                    len: n | DENSE,
+                });
+            } else {
+                table.insert(Slot {
+                    key,
+                    start: s,
+                    len: n,
+                });
             }
-            slots[i] = Slot {
-                key: k,
-                start: s,
-                len: n,
-                dense: off,
-            };
         }
         Model {
             n_classes: nc,
-            mask,
-            slots,
+            table,
             entries: d.entries,
-            dense,
+            q_entries: HugeBuf::from_slice(&q_entries),
+            q_dense: HugeBuf::from_slice(&q_dense),
+            stride,
+            unit,
+            dense_src,
             len: d.keys.len(),
         }
     }
@@ -225,11 +310,18 @@ impl From<ModelData> for Model {
 
 impl From<Model> for ModelData {
     fn from(m: Model) -> ModelData {
+        let stride = m.stride.max(1) as u32;
         let mut rows: Vec<(u64, u32, u32)> = m
-            .slots
+            .table
             .iter()
-            .filter(|s| s.key != 0)
-            .map(|s| (s.key, s.start, s.len))
+            .map(|s| {
+                if s.len & DENSE != 0 {
+                    let src = m.dense_src[(s.start / stride) as usize];
+                    (s.key, src, s.len & !DENSE)
+                } else {
+                    (s.key, s.start, s.len)
+                }
+            })
             .collect();
         rows.sort_unstable();
         ModelData {
@@ -239,6 +331,19 @@ impl From<Model> for ModelData {
             entries: m.entries,
         }
     }
+}
+
+/// Prefetch into L2 only (the dense rows: they are summed last, and
+/// keeping them out of L1 leaves its fill buffers to the slots).
+#[inline(always)]
+fn prefetch_l2<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: prefetching is a hint; any address is allowed.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T1);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
 }
 
 #[inline(always)]
@@ -251,6 +356,11 @@ fn prefetch<T>(p: *const T) {
     #[cfg(not(target_arch = "x86_64"))]
     let _ = p;
 }
+
+/// Most features one prediction may use (the rest are ignored).
+const MAX_FEATS: usize = 128;
+/// Classes summed together (the width of a dense block).
+const LANES: usize = 16;
 
 impl Model {
     fn from_rows(n_classes: usize, rows: Vec<(u64, Vec<(u16, f32)>)>) -> Model {
@@ -266,70 +376,113 @@ impl Model {
         d.into()
     }
 
+    /// Fixed-point scores of every class for a feature set (exact sums;
+    /// one unit is [`Model::unit`]).
     #[inline]
-    fn find(&self, f: u64) -> Option<Slot> {
-        let k = slot_key(f);
-        let mut i = (k as usize) & self.mask;
-        loop {
-            let s = self.slots[i];
-            if s.key == k {
-                return Some(s);
+    pub fn scores_fixed(&self, feats: &[u64], acc: &mut Vec<i32>) {
+        acc.clear();
+        acc.resize(self.stride.max(self.n_classes), 0);
+        if self.len > 0 {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { self.sum_avx2(feats, acc) };
+                acc.truncate(self.n_classes);
+                return;
             }
-            if s.key == 0 {
-                return None;
+            self.sum(feats, acc);
+        }
+        acc.truncate(self.n_classes);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sum_avx2(&self, feats: &[u64], acc: &mut [i32]) {
+        self.sum(feats, acc)
+    }
+
+    #[inline(always)]
+    fn sum(&self, feats: &[u64], acc: &mut [i32]) {
+        let stride = self.stride;
+        let feats = &feats[..feats.len().min(MAX_FEATS)];
+        for &f in feats {
+            self.table.prefetch(slot_key(f));
+        }
+        let mut dense = [0u32; MAX_FEATS];
+        let mut nd = 0;
+        let mut sparse = [(0u32, 0u32); MAX_FEATS];
+        let mut ns = 0;
+        for &f in feats {
+            if let Some(r) = self.table.find(slot_key(f)) {
+                if r.len & DENSE != 0 {
+                    for off in (0..stride).step_by(32) {
+                        prefetch_l2(&self.q_dense[r.start as usize + off]);
+                    }
+                    dense[nd] = r.start;
+                    nd += 1;
+                } else {
+                    prefetch(&self.q_entries[r.start as usize]);
+                    sparse[ns] = (r.start, r.len);
+                    ns += 1;
+                }
             }
-            i = (i + 1) & self.mask;
+        }
+        // dense rows, 16 classes at a time: the partial sums stay in
+        // registers while every row is added
+        for b in (0..stride).step_by(LANES) {
+            let mut a = [0i32; LANES];
+            for &s in &dense[..nd] {
+                let s = s as usize + b;
+                let w: &[i16; LANES] = self.q_dense[s..s + LANES].try_into().expect("16 lanes");
+                for (x, &y) in a.iter_mut().zip(w) {
+                    *x += y as i32;
+                }
+            }
+            for (x, y) in acc[b..b + LANES].iter_mut().zip(a) {
+                *x += y;
+            }
+        }
+        for &(s, n) in &sparse[..ns] {
+            for &(c, w) in &self.q_entries[s as usize..(s + n) as usize] {
+                if let Some(a) = acc.get_mut(c as usize) {
+                    *a += w as i32;
+                }
+            }
         }
     }
 
-    /// Scores of every class for a feature set.
+    /// Scores of every class for a feature set (the fixed-point sums of
+    /// [`Model::scores_fixed`] times [`Model::unit`]).
     #[inline]
     pub fn scores(&self, feats: &[u64], scores: &mut Vec<f32>) {
-        let nc = self.n_classes;
+        let mut acc = Vec::new();
+        self.scores_fixed(feats, &mut acc);
         scores.clear();
-        scores.resize(nc, 0.0);
-        if self.slots.is_empty() {
-            return;
-        }
-        for &f in feats {
-            prefetch(&self.slots[(slot_key(f) as usize) & self.mask]);
-        }
-        let mut rows = [Slot::default(); 128];
-        let mut n = 0;
-        for &f in feats {
-            if let Some(r) = self.find(f) {
-                if r.dense != NO_DENSE {
-                    prefetch(&self.dense[r.dense as usize]);
-                } else {
-                    prefetch(&self.entries[r.start as usize]);
-                }
-                if n < rows.len() {
-                    rows[n] = r;
-                    n += 1;
-                }
-            }
-        }
-        let scores = &mut scores[..nc];
-        for r in &rows[..n] {
-            if r.dense != NO_DENSE {
-                let row = &self.dense[r.dense as usize..r.dense as usize + nc];
-                for (s, w) in scores.iter_mut().zip(row) {
-                    *s += *w;
-                }
-            } else {
-                for &(c, w) in &self.entries[r.start as usize..(r.start + r.len) as usize] {
-                    if let Some(s) = scores.get_mut(c as usize) {
-                        *s += w;
-                    }
-                }
-            }
-        }
+        scores.extend(acc.iter().map(|&a| a as f32 * self.unit));
+    }
+
+    /// The weight of one fixed-point unit.
+    pub fn unit(&self) -> f32 {
+        self.unit
     }
 
     /// Number of features with weights.
     pub fn n_features(&self) -> usize {
         self.len
     }
+}
+
+/// Index of the best fixed-point score among `allowed` classes (lowest
+/// index wins ties).
+#[inline]
+pub fn argmax_fixed(scores: &[i32], allowed: impl Fn(usize) -> bool) -> Option<usize> {
+    let mut best: Option<(usize, i32)> = None;
+    for (i, &s) in scores.iter().enumerate() {
+        if allowed(i) && best.is_none_or(|(_, b)| s > b) {
+            best = Some((i, s));
+        }
+    }
+    best.map(|(i, _)| i)
 }
 
 /// Index of the best score among `allowed` classes (lowest index wins ties).
@@ -342,4 +495,80 @@ pub fn argmax(scores: &[f32], allowed: impl Fn(usize) -> bool) -> Option<usize> 
         }
     }
     best.map(|(i, _)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// A model with dense rows (features updated for many classes) and
+    /// sparse ones, and the exact `f32` scores of its stored weights.
+    fn model() -> (Model, Vec<Vec<u64>>) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let n_classes = 40;
+        let mut t = Trainer::new(n_classes);
+        let sets: Vec<Vec<u64>> = (0..300)
+            .map(|_| {
+                let mut f: Vec<u64> = (0..6).map(|_| rng.random_range(0..20u64)).collect();
+                f.extend((0..10).map(|_| rng.random_range(0..5000u64)));
+                f
+            })
+            .collect();
+        for _ in 0..20 {
+            for f in &sets {
+                t.tick();
+                t.update(
+                    rng.random_range(0..n_classes),
+                    rng.random_range(0..n_classes),
+                    f,
+                );
+            }
+        }
+        (t.finish(0.0), sets)
+    }
+
+    fn exact(m: &Model, feats: &[u64]) -> Vec<f64> {
+        let d: ModelData = m.clone().into();
+        let mut s = vec![0f64; m.n_classes];
+        for f in feats {
+            if let Ok(i) = d.keys.binary_search(&slot_key(*f)) {
+                let (a, n) = d.rows[i];
+                for &(c, w) in &d.entries[a as usize..(a + n) as usize] {
+                    s[c as usize] += w as f64;
+                }
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn fixed_point_scores_are_the_weights_within_half_a_unit_each() {
+        let (m, sets) = model();
+        assert!(m.dense_src.len() > 5, "the test needs dense rows");
+        let mut acc = Vec::new();
+        for f in &sets {
+            m.scores_fixed(f, &mut acc);
+            let want = exact(&m, f);
+            assert_eq!(acc.len(), m.n_classes);
+            for (a, w) in acc.iter().zip(&want) {
+                let err = (*a as f64 * m.unit() as f64 - w).abs();
+                assert!(err <= f.len() as f64 * m.unit() as f64 * 0.51, "{a} vs {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_stored_model_loads_back_identical() {
+        let (m, sets) = model();
+        let bytes = bincode::serialize(&m).unwrap();
+        let back: Model = bincode::deserialize(&bytes).unwrap();
+        assert_eq!(bincode::serialize(&back).unwrap(), bytes);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for f in &sets {
+            m.scores_fixed(f, &mut a);
+            back.scores_fixed(f, &mut b);
+            assert_eq!(a, b);
+        }
+    }
 }

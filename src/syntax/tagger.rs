@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::syntax::clusters::Clusters;
 use crate::syntax::conllu::Sentence;
-use crate::syntax::perceptron::{argmax, feat, hash_str, mix, Model, Trainer};
+use crate::syntax::perceptron::{argmax, argmax_fixed, feat, hash_str, mix, Model, Trainer};
 
 /// A trained tagger.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -233,8 +233,8 @@ impl Tagger {
                 start
             };
             features(&toks, i, p1, p2, with_clusters, &mut feats);
-            self.model.scores(&feats, &mut scores);
-            out.push(argmax(&scores, |_| true).unwrap_or(0) as u16);
+            self.model.scores_fixed(&feats, &mut scores);
+            out.push(argmax_fixed(&scores, |_| true).unwrap_or(0) as u16);
         }
         out
     }

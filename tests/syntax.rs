@@ -221,3 +221,53 @@ fn clusters_are_induced_deterministically_and_feed_a_tagger() {
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(e.contains("b.tsv:2") && e.contains("`fine`"), "{e}");
 }
+
+#[test]
+fn entropy_alone_tags_as_the_full_analysis_does() {
+    // `--metrics entropy` tags without parsing; the tags, and so the
+    // entropies, must be those of a run that also parses
+    let sh = shared();
+    let spec = format!(
+        "rt1={}",
+        sh.join("corpora/rt1/fractal20220817_instructions_multinet.txt")
+            .display()
+    );
+    let alone = &analyze_json(&["--metrics", "entropy", &spec])[0];
+    let full = &analyze_json(&["--metrics", "syntax,entropy", &spec])[0];
+    assert!(alone["depth_mean"].is_null(), "no depth without syntax");
+    assert!(full["depth_mean"].as_f64().unwrap() > 1.0);
+    for col in ["entropy_nn", "entropy_vb", "entropy_ad"] {
+        assert!(alone[col].as_f64().unwrap() > 0.0, "{col}");
+        assert_eq!(alone[col], full[col], "{col}");
+    }
+}
+
+#[test]
+fn a_closed_stdout_pipe_ends_the_run_quietly() {
+    // `corplex syntax eval … | head -0`: the reader is gone before corplex
+    // prints; it must stop without a panic message (as other Unix tools
+    // do, by SIGPIPE), not panic in `println!`
+    use std::process::{Command, Stdio};
+    let sh = shared();
+    let dev = sh.join("nlp/ud_english_ewt/en_ewt-ud-dev.conllu");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_corplex"))
+        .args(["syntax", "eval", "--conllu", dev.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run corplex");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(
+            out.status.signal(),
+            Some(13),
+            "ended by SIGPIPE: {:?}",
+            out.status
+        );
+    }
+}

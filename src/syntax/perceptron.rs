@@ -333,14 +333,16 @@ impl From<Model> for ModelData {
     }
 }
 
-/// Prefetch into L2 only (the dense rows: they are summed last, and
-/// keeping them out of L1 leaves its fill buffers to the slots).
+/// Prefetch hints (the values of `_MM_HINT_T0` and `_MM_HINT_T1`).
+const TO_L1: i32 = 3;
+const TO_L2: i32 = 2;
+
 #[inline(always)]
-fn prefetch_l2<T>(p: *const T) {
+fn prefetch_to<const HINT: i32, T>(p: *const T) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: prefetching is a hint; any address is allowed.
     unsafe {
-        std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T1);
+        std::arch::x86_64::_mm_prefetch::<HINT>(p as *const i8);
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = p;
@@ -348,13 +350,14 @@ fn prefetch_l2<T>(p: *const T) {
 
 #[inline(always)]
 fn prefetch<T>(p: *const T) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: prefetching is a hint; any address is allowed.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T0);
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = p;
+    prefetch_to::<TO_L1, T>(p)
+}
+
+/// Prefetch into L2 only (the dense rows: they are summed last, and
+/// keeping them out of L1 leaves its fill buffers to the slots).
+#[inline(always)]
+fn prefetch_l2<T>(p: *const T) {
+    prefetch_to::<TO_L2, T>(p)
 }
 
 /// Most features one prediction may use (the rest are ignored).
@@ -476,19 +479,18 @@ impl Model {
 /// index wins ties).
 #[inline]
 pub fn argmax_fixed(scores: &[i32], allowed: impl Fn(usize) -> bool) -> Option<usize> {
-    let mut best: Option<(usize, i32)> = None;
-    for (i, &s) in scores.iter().enumerate() {
-        if allowed(i) && best.is_none_or(|(_, b)| s > b) {
-            best = Some((i, s));
-        }
-    }
-    best.map(|(i, _)| i)
+    best_of(scores, allowed)
 }
 
 /// Index of the best score among `allowed` classes (lowest index wins ties).
 #[inline]
 pub fn argmax(scores: &[f32], allowed: impl Fn(usize) -> bool) -> Option<usize> {
-    let mut best: Option<(usize, f32)> = None;
+    best_of(scores, allowed)
+}
+
+#[inline]
+fn best_of<S: Copy + PartialOrd>(scores: &[S], allowed: impl Fn(usize) -> bool) -> Option<usize> {
+    let mut best: Option<(usize, S)> = None;
     for (i, &s) in scores.iter().enumerate() {
         if allowed(i) && best.is_none_or(|(_, b)| s > b) {
             best = Some((i, s));

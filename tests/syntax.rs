@@ -271,3 +271,43 @@ fn a_closed_stdout_pipe_ends_the_run_quietly() {
         );
     }
 }
+
+#[test]
+fn eval_writes_its_predictions_as_conllu() {
+    let sh = shared();
+    let gold_path = sh.join("nlp/ud_english_ewt/en_ewt-ud-dev.conllu");
+    let dir = tempfile::tempdir().unwrap();
+    let out_path = dir.path().join("pred.conllu");
+    let out = corplex(&[
+        "syntax",
+        "eval",
+        "--json",
+        "--conllu",
+        gold_path.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let scores: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let gold = corplex::syntax::conllu::read_file(&gold_path).unwrap();
+    let pred = corplex::syntax::conllu::read_file(&out_path).unwrap();
+    assert_eq!(gold.len(), pred.len());
+    // the written heads and tags give the printed scores
+    let (mut n, mut ua, mut up) = (0usize, 0usize, 0usize);
+    for (g, p) in gold.iter().zip(&pred) {
+        assert_eq!(g.words.len(), p.words.len());
+        for (a, b) in g.words.iter().zip(&p.words) {
+            assert_eq!(a.form, b.form);
+            n += 1;
+            ua += (a.head == b.head) as usize;
+            up += (a.upos == b.upos) as usize;
+        }
+    }
+    let pct = |k: usize| 100.0 * k as f64 / n as f64;
+    assert!((pct(ua) - scores["uas"].as_f64().unwrap()).abs() < 1e-9);
+    assert!((pct(up) - scores["upos"].as_f64().unwrap()).abs() < 1e-9);
+}

@@ -120,6 +120,10 @@ pub struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also write the predictions as CoNLL-U: the gold file with UPOS,
+    /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
 }
 
 /// `corplex syntax parse`
@@ -344,6 +348,44 @@ pub struct EvalScores {
 
 /// Tag and parse gold-tokenized sentences and score them.
 pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
+    evaluate_with(pipe, sents).0
+}
+
+/// The gold sentences with the predicted UPOS, XPOS, HEAD and DEPREL
+/// (DEPS cleared, as it would not match the predicted tree).
+pub fn predicted(
+    pipe: &Pipeline,
+    sents: &[Sentence],
+    parsed: &[(Vec<u16>, crate::syntax::parser::Parse)],
+) -> Vec<Sentence> {
+    sents
+        .iter()
+        .zip(parsed)
+        .map(|(s, (tags, p))| {
+            let mut s = s.clone();
+            for (i, w) in s.words.iter_mut().enumerate() {
+                w.upos = pipe.tagger.upos(tags[i]).to_string();
+                w.xpos = pipe.tagger.xpos(tags[i]).to_string();
+                let root = p.heads[i] == i;
+                w.head = if root { 0 } else { p.heads[i] + 1 };
+                w.deprel = if root {
+                    "root".to_string()
+                } else {
+                    pipe.label(p.labels[i]).to_string()
+                };
+                w.deps = "_".to_string();
+            }
+            s
+        })
+        .collect()
+}
+
+/// [`evaluate`], also returning the tags and parses.
+#[allow(clippy::type_complexity)]
+pub fn evaluate_with(
+    pipe: &Pipeline,
+    sents: &[Sentence],
+) -> (EvalScores, Vec<(Vec<u16>, crate::syntax::parser::Parse)>) {
     use crate::syntax::tree::{to_spacy, tree_depth};
     let t0 = Instant::now();
     let parsed: Vec<(Vec<u16>, crate::syntax::parser::Parse)> = sents
@@ -405,7 +447,7 @@ pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
     let pct = |k: fn(&(usize, usize, usize, usize, usize)) -> usize| {
         100.0 * results.iter().map(k).sum::<usize>() as f64 / n.max(1) as f64
     };
-    EvalScores {
+    let scores = EvalScores {
         upos: pct(|r| r.1),
         xpos: pct(|r| r.2),
         uas: pct(|r| r.3),
@@ -417,7 +459,8 @@ pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
         depth_parsed_ud: depth[1] / ns,
         depth_gold_spacy: depth[2] / ns,
         depth_parsed_spacy: depth[3] / ns,
-    }
+    };
+    (scores, parsed)
 }
 
 fn load_pipeline(dir: Option<&Path>) -> Result<(Pipeline, f64)> {
@@ -484,8 +527,14 @@ pub fn run(cmd: &SyntaxCmd) -> Result<()> {
         SyntaxCmd::Eval(a) => {
             let (pipe, load_s) = load_pipeline(a.models.as_deref())?;
             let sents = conllu::read_file(&a.conllu)?;
-            let mut s = evaluate(&pipe, &sents);
+            let (mut s, parsed) = evaluate_with(&pipe, &sents);
             s.load_seconds = load_s;
+            if let Some(out) = &a.out {
+                let mut bytes = Vec::new();
+                conllu::write(&mut bytes, &predicted(&pipe, &sents, &parsed))
+                    .map_err(|e| Error::Other(format!("{}: {e}", out.display())))?;
+                crate::output::write_atomic(out, &bytes)?;
+            }
             if a.json {
                 println!(
                     "{}",

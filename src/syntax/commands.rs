@@ -351,13 +351,12 @@ pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
     evaluate_with(pipe, sents).0
 }
 
+/// Tag classes and parse of each sentence.
+pub type Predictions = Vec<(Vec<u16>, crate::syntax::parser::Parse)>;
+
 /// The gold sentences with the predicted UPOS, XPOS, HEAD and DEPREL
 /// (DEPS cleared, as it would not match the predicted tree).
-pub fn predicted(
-    pipe: &Pipeline,
-    sents: &[Sentence],
-    parsed: &[(Vec<u16>, crate::syntax::parser::Parse)],
-) -> Vec<Sentence> {
+pub fn predicted(pipe: &Pipeline, sents: &[Sentence], parsed: &Predictions) -> Vec<Sentence> {
     sents
         .iter()
         .zip(parsed)
@@ -381,14 +380,10 @@ pub fn predicted(
 }
 
 /// [`evaluate`], also returning the tags and parses.
-#[allow(clippy::type_complexity)]
-pub fn evaluate_with(
-    pipe: &Pipeline,
-    sents: &[Sentence],
-) -> (EvalScores, Vec<(Vec<u16>, crate::syntax::parser::Parse)>) {
+pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predictions) {
     use crate::syntax::tree::{to_spacy, tree_depth};
     let t0 = Instant::now();
-    let parsed: Vec<(Vec<u16>, crate::syntax::parser::Parse)> = sents
+    let parsed: Predictions = sents
         .par_iter()
         .map(|s| {
             let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();

@@ -224,20 +224,15 @@ impl Pipeline {
                 Some(t) => t.clone(),
                 None => self.tagger.tag(&words),
             };
-            if !parse {
-                for (k, &t) in tags.iter().enumerate() {
-                    syn.tags.push(t);
-                    syn.heads.push((a + k) as u32);
-                    syn.labels.push(0);
-                }
-                continue;
-            }
-            let xpos: Vec<&str> = tags.iter().map(|&t| self.tagger.xpos(t)).collect();
-            let p = self.parser.parse(&words, &xpos);
+            let p = parse.then(|| {
+                let xpos: Vec<&str> = tags.iter().map(|&t| self.tagger.xpos(t)).collect();
+                self.parser.parse(&words, &xpos)
+            });
             for (k, &t) in tags.iter().enumerate() {
                 syn.tags.push(t);
-                syn.heads.push((a + p.heads[k]) as u32);
-                syn.labels.push(p.labels[k]);
+                syn.heads
+                    .push((a + p.as_ref().map_or(k, |p| p.heads[k])) as u32);
+                syn.labels.push(p.as_ref().map_or(0, |p| p.labels[k]));
             }
         }
         doc.syntax = Some(syn);

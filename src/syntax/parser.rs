@@ -105,6 +105,18 @@ impl State {
             self.stack.len() >= 2,
         )
     }
+    /// The move when it is the only valid one (then nothing needs
+    /// scoring): SHIFT on an empty stack, LEFT-root when only the last
+    /// word is left.
+    fn only_move(&self) -> Option<usize> {
+        if self.stack.is_empty() {
+            Some(0)
+        } else if self.b == self.n && self.stack.len() == 1 {
+            Some(1)
+        } else {
+            None
+        }
+    }
     fn apply(&mut self, c: usize) {
         let (m, l) = move_of(c);
         match m {
@@ -477,18 +489,12 @@ impl Parser {
         let mut feats = Vec::with_capacity(80);
         let mut scores = Vec::new();
         while !st.done() {
-            let c = if st.stack.is_empty() {
-                // the only valid move: SHIFT
-                0
-            } else if st.b == n && st.stack.len() == 1 {
-                // the only valid move: LEFT-root onto ROOT
-                1
-            } else {
+            let c = st.only_move().unwrap_or_else(|| {
                 features(&st, &cx, &mut feats);
                 self.model.scores_fixed(&feats, &mut scores);
                 argmax_fixed(&scores, valid_pred(&st))
                     .expect("a valid transition exists until done")
-            };
+            });
             st.apply(c);
         }
         let heads = (0..n)

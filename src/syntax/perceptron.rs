@@ -268,10 +268,9 @@ impl From<ModelData> for Model {
                     .iter()
                     .all(|e| (e.0 as usize) < nc)
         };
-        let n_dense = d.rows.iter().filter(|r| is_dense(r)).count();
         let mut table = Table::with_keys(d.keys.len());
-        let mut q_dense = Vec::with_capacity(n_dense * stride);
-        let mut dense_src = Vec::with_capacity(n_dense);
+        let mut q_dense = Vec::new();
+        let mut dense_src = Vec::new();
         for (k, &(s, n)) in d.keys.iter().zip(&d.rows) {
             let key = slot_key(*k);
             if is_dense(&(s, n)) {
@@ -454,17 +453,7 @@ impl Model {
         }
     }
 
-    /// Scores of every class for a feature set (the fixed-point sums of
-    /// [`Model::scores_fixed`] times [`Model::unit`]).
-    #[inline]
-    pub fn scores(&self, feats: &[u64], scores: &mut Vec<f32>) {
-        let mut acc = Vec::new();
-        self.scores_fixed(feats, &mut acc);
-        scores.clear();
-        scores.extend(acc.iter().map(|&a| a as f32 * self.unit));
-    }
-
-    /// The weight of one fixed-point unit.
+    /// The weight of one fixed-point unit of [`Model::scores_fixed`].
     pub fn unit(&self) -> f32 {
         self.unit
     }

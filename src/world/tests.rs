@@ -562,20 +562,11 @@ fn dev_split_and_training_weights_leave_the_test_split_alone() {
     assert_eq!(g.test.records, base.test.records);
     assert_eq!(g.dev.records.len(), 100);
     assert_eq!(g.train.records.len(), base.train.records.len());
-    let test: HashSet<String> = g
-        .test
-        .records
-        .iter()
-        .map(|r| r.command.clone() + &r.objects_on_table.join(","))
-        .collect();
-    let train: HashSet<String> = g
-        .train
-        .records
-        .iter()
-        .map(|r| r.command.clone() + &r.objects_on_table.join(","))
-        .collect();
+    let key = |r: &crate::cost::Record| r.command.clone() + &r.objects_on_table.join(",");
+    let test: HashSet<String> = g.test.records.iter().map(key).collect();
+    let train: HashSet<String> = g.train.records.iter().map(key).collect();
     for r in &g.dev.records {
-        let k = r.command.clone() + &r.objects_on_table.join(",");
+        let k = key(r);
         assert!(!test.contains(&k) && !train.contains(&k), "{}", r.command);
     }
     let share = |d: &crate::cost::Dataset, f: Family| {

@@ -248,7 +248,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if let Some(out) = &args.out {
         let s = serde_json::to_string_pretty(&rows).expect("serializable") + "\n";
-        crate::output::write_atomic(out, s.as_bytes())?;
+        crate::io::write_atomic(out, s.as_bytes())?;
     }
     Ok(())
 }

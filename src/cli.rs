@@ -9,7 +9,7 @@ use crate::corpus::{CorpusSpec, Format, Per, ReadOptions, Role, StepsText};
 use crate::error::Result;
 use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::Groups;
-use crate::output;
+use crate::analyze::output;
 use crate::syntax::tree::TreeStyle;
 
 /// corplex: linguistic complexity of text corpora.
@@ -215,7 +215,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } => {
             let table = crate::text::syllables::build_table(&cmudict)?;
             let n = table.lines().filter(|l| !l.starts_with('#')).count();
-            output::write_atomic(&out, table.as_bytes())?;
+            crate::io::write_atomic(&out, table.as_bytes())?;
             eprintln!("corplex: wrote {n} headwords to {}", out.display());
             Ok(())
         }

@@ -328,7 +328,7 @@ impl Dataset {
         let mut s = serde_json::to_string_pretty(&self.to_study_json())
             .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
         s.push('\n');
-        crate::output::write_atomic(path, s.as_bytes())
+        crate::io::write_atomic(path, s.as_bytes())
     }
 
     /// Write one [`Record`] per line, atomically.
@@ -338,7 +338,7 @@ impl Dataset {
             s.push_str(&serde_json::to_string(r).expect("records serialize"));
             s.push('\n');
         }
-        crate::output::write_atomic(path, s.as_bytes())
+        crate::io::write_atomic(path, s.as_bytes())
     }
 
     /// Read a dataset: the study's `Dataset.json` layout, or a JSONL of

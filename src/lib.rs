@@ -16,10 +16,11 @@ pub mod corpus;
 pub mod cost;
 pub mod doc;
 pub mod error;
+pub mod io;
 pub mod generate;
 pub mod lm;
 pub mod metrics;
-pub mod output;
+
 pub mod report;
 pub mod serve;
 pub mod syntax;

@@ -508,12 +508,12 @@ impl Pipeline {
         }
         let path = self.out.join("drops.json");
         let mut drops: Drops = if path.exists() {
-            crate::output::read_json(&path).unwrap_or_default()
+            crate::io::read_json(&path).unwrap_or_default()
         } else {
             Drops::new()
         };
         drops.insert(stage.to_string(), rep.clone());
-        crate::output::write_json(&path, &drops)
+        crate::io::write_json(&path, &drops)
     }
 
     /// Stage 1: the object list (`DIR/objects.json`).
@@ -565,7 +565,7 @@ impl Pipeline {
             );
         }
         rep.kept = list.len();
-        crate::output::write_json(
+        crate::io::write_json(
             &self.out.join("objects.json"),
             &ObjectsFile {
                 place: self.domain.place.clone(),
@@ -641,7 +641,7 @@ impl Pipeline {
             objects: st.objects.entries,
             commands: st.commands,
         };
-        crate::output::write_json(&self.out.join("commands.json"), &file)?;
+        crate::io::write_json(&self.out.join("commands.json"), &file)?;
         self.save_report("commands", &rep)?;
         Ok(file)
     }
@@ -744,7 +744,7 @@ impl Pipeline {
             Stage::Commands => {
                 let p = self.out.join("objects.json");
                 let list = if p.exists() {
-                    ObjectList::from_entries(crate::output::read_json::<ObjectsFile>(&p)?.objects)
+                    ObjectList::from_entries(crate::io::read_json::<ObjectsFile>(&p)?.objects)
                 } else {
                     self.domain_objects()
                 };
@@ -797,7 +797,7 @@ impl Pipeline {
     fn commands_input(&self) -> Result<CommandsFile> {
         let p = self.out.join("commands.json");
         if p.exists() {
-            return crate::output::read_json(&p);
+            return crate::io::read_json(&p);
         }
         if self.settings.dry_run {
             let f = CommandsFile {

@@ -253,7 +253,7 @@ pub fn run(python: Option<&Path>, out: Option<&Path>, repeat: usize) -> Result<V
     }
     if let Some(p) = out {
         let s = serde_json::to_string_pretty(&rows).expect("json");
-        crate::output::write_atomic(p, s.as_bytes())?;
+        crate::io::write_atomic(p, s.as_bytes())?;
     }
     Ok(rows)
 }

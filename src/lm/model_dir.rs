@@ -30,7 +30,7 @@ pub fn write_config(path: &Path, c: &Config) -> Result<()> {
         "attn_pdrop": 0.0,
         "tie_word_embeddings": true,
     });
-    crate::output::write_json(path, &v)
+    crate::io::write_json(path, &v)
 }
 
 /// Write named tensors as safetensors, atomically.

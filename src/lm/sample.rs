@@ -268,7 +268,7 @@ impl Planner {
         let (tok, model) = model_dir::load_model(dir, &device)?;
         let objects = dir.join(OBJECTS_FILE);
         let universe = if objects.exists() {
-            crate::output::read_json(&objects)?
+            crate::io::read_json(&objects)?
         } else {
             Vec::new()
         };

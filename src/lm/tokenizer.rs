@@ -124,7 +124,7 @@ impl Bpe {
     /// Write `tokenizer.json` atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         let s = self.inner.to_string(false).map_err(tk_err)?;
-        crate::output::write_atomic(path, s.as_bytes())
+        crate::io::write_atomic(path, s.as_bytes())
     }
 
     /// Vocabulary size including the special tokens.

@@ -305,7 +305,7 @@ pub fn train(
     // candle operation: see `parallel::Shards::new`).
     if cfg.shards == 0 {
         cfg.shards = if resuming {
-            crate::output::read_json::<TrainConfig>(&out.join("train_config.json"))?.shards
+            crate::io::read_json::<TrainConfig>(&out.join("train_config.json"))?.shards
         } else {
             crate::lm::parallel::auto_shards(planned_params(&cfg)?, cfg.batch_size)
         };
@@ -313,7 +313,7 @@ pub fn train(
     let shards = Shards::new(cfg.shards).map_err(cerr)?;
     // Tokenizer and model shape: fixed at the start of a run, reread on resume.
     let (tok, config, mut weights) = if resuming {
-        let saved: TrainConfig = crate::output::read_json(&out.join("train_config.json"))?;
+        let saved: TrainConfig = crate::io::read_json(&out.join("train_config.json"))?;
         if saved != cfg {
             return Err(Error::Usage(format!(
                 "--resume with different settings than the run in {} (see its train_config.json)",
@@ -327,11 +327,11 @@ pub fn train(
         let (tok, config, weights) = fresh_model(ds, &cfg, &dev)?;
         tok.save(&out.join("tokenizer.json"))?;
         model_dir::write_config(&out.join("config.json"), &config)?;
-        crate::output::write_json(
+        crate::io::write_json(
             &out.join(crate::lm::sample::OBJECTS_FILE),
             &object_vocabulary(ds),
         )?;
-        crate::output::write_json(&out.join("train_config.json"), &cfg)?;
+        crate::io::write_json(&out.join("train_config.json"), &cfg)?;
         (tok, config, Some(weights))
     };
     let max_len = cfg.max_len.min(config.n_positions);
@@ -355,7 +355,7 @@ pub fn train(
     };
     let mut opt_state = None;
     if resuming {
-        state = crate::output::read_json(&pointer)?;
+        state = crate::io::read_json(&pointer)?;
         let ck = out.join(&state.dir);
         weights =
             Some(candle_core::safetensors::load(ck.join("model.safetensors"), &dev).map_err(cerr)?);
@@ -683,7 +683,7 @@ fn checkpoint(
     let _ = std::fs::remove_dir_all(&dest);
     std::fs::rename(&tmp, &dest).map_err(|e| Error::io(&dest, e))?;
     let previous = std::mem::replace(&mut state.dir, name);
-    crate::output::write_json(&out.join("checkpoint.json"), state)?;
+    crate::io::write_json(&out.join("checkpoint.json"), state)?;
     if !previous.is_empty() && previous != state.dir {
         let _ = std::fs::remove_dir_all(out.join(previous));
     }
@@ -708,7 +708,7 @@ fn open_metrics(path: &Path, keep_upto: Option<usize>) -> Result<std::fs::File> 
             }
         }
     }
-    crate::output::write_atomic(path, body.as_bytes())?;
+    crate::io::write_atomic(path, body.as_bytes())?;
     std::fs::OpenOptions::new()
         .append(true)
         .open(path)

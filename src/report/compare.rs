@@ -22,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::metrics::entropy::family;
 use crate::metrics::readability::Counts;
 use crate::metrics::{Accumulator, Context, Summary};
-use crate::output::write_atomic;
+use crate::io::write_atomic;
 use crate::report::profile::Profile;
 use crate::report::registry::{default_path, Registry};
 use crate::report::stats::{bootstrap_ci, mann_whitney, MannWhitney};

@@ -23,7 +23,7 @@ use crate::analyze::{analyze_spec, Settings};
 use crate::corpus::ReadOptions;
 use crate::error::Result;
 use crate::metrics::Summary;
-use crate::output::write_atomic;
+use crate::io::write_atomic;
 use profile::Profile;
 use registry::{Entry, Registry};
 use tables::{Missing, Row};

@@ -237,7 +237,7 @@ impl Clusters {
         for (w, (a, b)) in rows {
             writeln!(out, "{w}\t{a}\t{b}").expect("vec write");
         }
-        crate::output::write_atomic(path, &out)
+        crate::io::write_atomic(path, &out)
     }
 
     /// Read what [`Clusters::write_tsv`] wrote.

@@ -508,7 +508,7 @@ fn parse(args: &ParseArgs) -> Result<()> {
         w.flush().map_err(|e| Error::Other(e.to_string()))?;
     }
     match &args.out {
-        Some(p) => crate::output::write_atomic(p, &buf),
+        Some(p) => crate::io::write_atomic(p, &buf),
         None => std::io::stdout()
             .write_all(&buf)
             .map_err(|e| Error::Other(e.to_string())),
@@ -528,7 +528,7 @@ pub fn run(cmd: &SyntaxCmd) -> Result<()> {
                 let mut bytes = Vec::new();
                 conllu::write(&mut bytes, &predicted(&pipe, &sents, &parsed))
                     .map_err(|e| Error::Other(format!("{}: {e}", out.display())))?;
-                crate::output::write_atomic(out, &bytes)?;
+                crate::io::write_atomic(out, &bytes)?;
             }
             if a.json {
                 println!(

@@ -34,7 +34,7 @@ pub fn save<T: Serialize>(path: &Path, model: &T) -> Result<()> {
     let mut bytes = MAGIC.to_vec();
     bincode::serialize_into(&mut bytes, model)
         .map_err(|e| Error::Other(format!("cannot encode the model: {e}")))?;
-    crate::output::write_atomic(path, &bytes)
+    crate::io::write_atomic(path, &bytes)
 }
 
 /// Load a model saved by [`save`].

@@ -6,10 +6,11 @@
 //! 2. [`sentences`]: sentence bounds over the tokens;
 //! 3. [`syllables`]: syllables per word (CMU dictionary, then hyphenation).
 //!
-//! [`chars`] holds the character classes (Python's `\w` and `isspace`) that
+//! [`token`] holds the token types; [`chars`] holds the character classes (Python's `\w` and `isspace`) that
 //! keep corplex's counts identical to the peer tools'.
 
 pub mod chars;
 pub mod sentences;
 pub mod syllables;
+pub mod token;
 pub mod tokenize;

@@ -12,7 +12,7 @@
 //! Abbreviations (`Dr.`, `e.g.`) and decimals (`3.5`) are single tokens, so
 //! their periods never end a sentence.
 
-use crate::doc::{Gap, Token, TokenKind};
+use crate::text::token::{Gap, Token, TokenKind};
 use crate::text::chars::{is_closer, is_terminal};
 
 /// Sentence bounds of `tokens` (from [`crate::text::tokenize::tokenize`] over

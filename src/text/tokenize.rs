@@ -12,7 +12,7 @@
 
 use unicode_segmentation::UnicodeSegmentation;
 
-use crate::doc::{Chunk, Gap, Token, TokenKind};
+use crate::text::token::{Chunk, Gap, Token, TokenKind};
 use crate::text::chars::{is_ascii_space_byte, is_pictograph, is_punct_char, is_space};
 
 /// Abbreviations that keep their trailing period (lowercase, without it).

@@ -452,13 +452,13 @@ impl Report {
     pub fn write(&self, dir: &Path, dataset: &Path, outputs: &[String]) -> Result<()> {
         let mut s = serde_json::to_string_pretty(&self.summary_json(dataset)).expect("json");
         s.push('\n');
-        crate::output::write_atomic(&dir.join("summary.json"), s.as_bytes())?;
+        crate::io::write_atomic(&dir.join("summary.json"), s.as_bytes())?;
         let mut r = String::new();
         for it in &self.items {
             r.push_str(&serde_json::to_string(it).expect("json"));
             r.push('\n');
         }
-        crate::output::write_atomic(&dir.join("results.jsonl"), r.as_bytes())?;
+        crate::io::write_atomic(&dir.join("results.jsonl"), r.as_bytes())?;
         let f3 = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.4}"));
         let mut c = String::from(
             "family,items,world_items,success_rate,executable_rate,format_valid_rate,grounded_rate,step_ratio\n",
@@ -481,7 +481,7 @@ impl Report {
                 f3(r.step_ratio)
             ));
         }
-        crate::output::write_atomic(&dir.join("families.csv"), c.as_bytes())?;
+        crate::io::write_atomic(&dir.join("families.csv"), c.as_bytes())?;
         let mut f = String::from("index,family,reason,output\n");
         for it in self.items.iter().filter(|i| i.failed()) {
             f.push_str(&format!(
@@ -492,7 +492,7 @@ impl Report {
                 csv_field(outputs.get(it.index).map_or("", String::as_str))
             ));
         }
-        crate::output::write_atomic(&dir.join("failures.csv"), f.as_bytes())
+        crate::io::write_atomic(&dir.join("failures.csv"), f.as_bytes())
     }
 }
 

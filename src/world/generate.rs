@@ -596,5 +596,5 @@ pub fn write(g: &Generated, dir: &Path) -> Result<()> {
     }
     let mut s = serde_json::to_string_pretty(&g.manifest).expect("manifest serializes");
     s.push('\n');
-    crate::output::write_atomic(&dir.join("split.json"), s.as_bytes())
+    crate::io::write_atomic(&dir.join("split.json"), s.as_bytes())
 }

@@ -8,6 +8,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
+pub mod output;
+
 use crate::corpus::{self, CorpusSpec, Item, ReadOptions, ReadReport};
 use crate::doc::Doc;
 use crate::error::{Error, Location, Result};

@@ -180,6 +180,7 @@ pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
         entropy_base: args.entropy_base,
         entropy_norm: args.entropy_norm,
         vocabulary: false,
+        pipeline: args.tagger.parse()?,
     };
     let opts = args.read.options()?;
     let specs: Vec<CorpusSpec> = args
@@ -198,7 +199,6 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Analyze(args) => {
             set_threads(args.threads);
-            crate::syntax::set_tagger(&args.tagger)?;
             let results = analyze(&args)?;
             if let Some(dir) = &args.out {
                 output::write_all(dir, &results)?;

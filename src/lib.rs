@@ -17,14 +17,18 @@ pub mod cost;
 pub mod doc;
 pub mod error;
 pub mod io;
+#[cfg(feature = "planning")]
 pub mod generate;
+#[cfg(feature = "planning")]
 pub mod lm;
 pub mod metrics;
 
 pub mod report;
+#[cfg(feature = "planning")]
 pub mod serve;
 pub mod syntax;
 pub mod text;
+#[cfg(feature = "planning")]
 pub mod world;
 
 pub use doc::Doc;

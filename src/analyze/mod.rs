@@ -16,11 +16,11 @@ use crate::error::{Error, Location, Result};
 use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::{Accumulator, Context, Groups, Summary};
 use crate::syntax::tree::TreeStyle;
-use crate::syntax::Pipeline;
+use crate::syntax::{Pipeline, PipelineChoice};
 use crate::text::syllables::Syllables;
 
 /// What to measure and how.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct Settings {
     /// Metric groups.
     pub groups: Groups,
@@ -32,13 +32,15 @@ pub struct Settings {
     pub entropy_norm: Norm,
     /// Keep the lowercased vocabulary (profiles need it; counts do not).
     pub vocabulary: bool,
+    /// Which syntax pipeline tags and parses (when a group needs syntax).
+    pub pipeline: PipelineChoice,
 }
 
 impl Settings {
     /// The metrics context, loading the default models when needed.
     pub fn context(&self) -> Result<Context<'static>> {
         let pipeline = if self.groups.needs_syntax() {
-            Some(Pipeline::global()?)
+            Some(Pipeline::cached(&self.pipeline)?)
         } else {
             None
         };
@@ -101,31 +103,35 @@ pub struct CorpusResult {
 
 /// Tag a tokenized `doc` when the context has a pipeline (and parse it
 /// when depth is asked for), then add it to `acc`.
-fn add_doc(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) {
+fn add_doc(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) -> Result<()> {
     if let Some(p) = cx.pipeline {
-        p.annotate_with(doc, cx.groups.syntax);
+        p.annotate_with(doc, cx.groups.syntax)?;
     }
     acc.add(doc, cx);
+    Ok(())
 }
 
 /// Analyse documents already in memory (library use): tokenize, tag and
 /// parse when the context has a pipeline, and accumulate.
-pub fn accumulate<I: IntoParallelIterator<Item = String>>(texts: I, cx: &Context) -> Accumulator {
+pub fn accumulate<I: IntoParallelIterator<Item = String>>(
+    texts: I,
+    cx: &Context,
+) -> Result<Accumulator> {
     texts
         .into_par_iter()
-        .fold(
+        .try_fold(
             || (Accumulator::default(), Doc::default()),
             |(mut acc, mut doc), text| {
                 // one Doc per worker split, its buffers reused item after item
                 doc.reset(text);
-                add_doc(&mut acc, &mut doc, cx);
-                (acc, doc)
+                add_doc(&mut acc, &mut doc, cx)?;
+                Ok((acc, doc))
             },
         )
-        .map(|(acc, _)| acc)
-        .reduce(Accumulator::default, |mut a, b| {
+        .map(|r| r.map(|(acc, _)| acc))
+        .try_reduce(Accumulator::default, |mut a, b| {
             a.merge(b);
-            a
+            Ok(a)
         })
 }
 
@@ -164,6 +170,8 @@ pub fn analyze_spec(
     // at once. Merging is exact and order-independent, so the result does
     // not depend on scheduling.
     let pool: Arc<std::sync::Mutex<Vec<Accumulator>>> = Arc::default();
+    // the first failure inside a worker (a BERT tagger's), returned at the end
+    let failed: Arc<std::sync::Mutex<Option<Error>>> = Arc::default();
     let (tx, rx) = std::sync::mpsc::channel::<()>();
     let mut in_flight = 0usize;
     let mut items = 0u64;
@@ -178,7 +186,7 @@ pub fn analyze_spec(
     let submit = |chunk: &mut TextChunk, in_flight: &mut usize, items: &mut u64| {
         let work = std::mem::take(chunk);
         *items += work.ends.len() as u64;
-        let (tx, pool) = (tx.clone(), pool.clone());
+        let (tx, pool, failed) = (tx.clone(), pool.clone(), failed.clone());
         rayon::spawn(move || {
             let mut acc = pool
                 .lock()
@@ -188,7 +196,12 @@ pub fn analyze_spec(
             let mut doc = Doc::default();
             for text in work.texts() {
                 doc.reset_from(text);
-                add_doc(&mut acc, &mut doc, &cx);
+                if let Err(e) = add_doc(&mut acc, &mut doc, &cx) {
+                    if let Ok(mut f) = failed.lock() {
+                        f.get_or_insert(e);
+                    }
+                    break;
+                }
             }
             if let Ok(mut p) = pool.lock() {
                 p.push(acc);
@@ -222,7 +235,9 @@ pub fn analyze_spec(
         a
     });
     pb.finish_and_clear();
-    crate::syntax::bert_error()?;
+    if let Some(e) = failed.lock().ok().and_then(|mut f| f.take()) {
+        return Err(e);
+    }
     if total.items == 0 {
         let loc = Location::file(&spec.paths[0]).with_field(spec.field.as_deref());
         let why = if report.skipped > 0 {

@@ -92,12 +92,12 @@ fn collect_items(spec: &CorpusSpec, cx: &Context) -> Result<(Items, Summary)> {
         .into_par_iter()
         .map(|t| {
             let mut d = Doc::new(t);
-            pipe.annotate(&mut d);
+            pipe.annotate(&mut d)?;
             let mut a = Accumulator::default();
             a.add(&d, cx);
-            (d, a)
+            Ok((d, a))
         })
-        .collect();
+        .collect::<Result<_>>()?;
     let mut total = Accumulator::default();
     let mut ids: FxHashMap<String, u32> = FxHashMap::default();
     let mut it = Items::default();
@@ -306,8 +306,10 @@ fn fmt_cell(metric: &str, v: f64, ci: Option<(f64, f64)>) -> String {
 
 /// Run `corplex compare`.
 pub fn run(args: &CompareArgs) -> Result<()> {
-    crate::syntax::set_tagger(&args.tagger)?;
-    let settings = Settings::default();
+    let settings = Settings {
+        pipeline: args.tagger.parse()?,
+        ..Settings::default()
+    };
     let cx = settings.context()?;
     let root = crate::bench::data_root(args.data.as_deref());
     let reg = Registry::load(&args.registry.clone().unwrap_or_else(default_path))?;

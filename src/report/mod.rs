@@ -56,6 +56,7 @@ pub fn analyze_registry(
     reg: &Registry,
     root: &Path,
     only: Option<&[String]>,
+    pipeline: &crate::syntax::PipelineChoice,
     quiet: bool,
 ) -> Result<(Analyzed, Vec<Missing>)> {
     let chosen: Vec<&Entry> = reg
@@ -84,6 +85,7 @@ pub fn analyze_registry(
     // profiles carry the vocabulary (compare's unseen-token share)
     let settings = Settings {
         vocabulary: true,
+        pipeline: pipeline.clone(),
         ..Settings::default()
     };
     let opts = ReadOptions::default();
@@ -238,10 +240,10 @@ pub fn write_plots(out: &Path, rows: &[Row]) -> Result<()> {
 
 /// Run `corplex report`.
 pub fn run(args: &ReportArgs) -> Result<()> {
-    crate::syntax::set_tagger(&args.tagger)?;
+    let pipeline: crate::syntax::PipelineChoice = args.tagger.parse()?;
     let root = crate::bench::data_root(args.data.as_deref());
     let reg = Registry::load(&args.registry.clone().unwrap_or_else(registry::default_path))?;
-    let (results, missing) = analyze_registry(&reg, &root, None, args.quiet)?;
+    let (results, missing) = analyze_registry(&reg, &root, None, &pipeline, args.quiet)?;
     for m in &missing {
         eprintln!(
             "corplex: {} ({}) is registered but absent: {}",

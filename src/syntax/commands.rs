@@ -494,10 +494,10 @@ fn parse(args: &ParseArgs) -> Result<()> {
         .into_par_iter()
         .map(|t| {
             let mut d = Doc::new(t);
-            pipe.annotate(&mut d);
-            d
+            pipe.annotate(&mut d)?;
+            Ok(d)
         })
-        .collect();
+        .collect::<Result<_>>()?;
     let mut buf = Vec::new();
     {
         let mut w = BufWriter::new(&mut buf);

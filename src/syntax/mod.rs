@@ -73,48 +73,44 @@ pub struct Pipeline {
     pub bert: Option<(crate::lm::bert::BertPos, Vec<u16>)>,
 }
 
-/// Which tagger `analyze`/`report` use: `perceptron` (built in) or
-/// `bert:DIR` (a local Hugging Face BERT token-classification folder).
-static TAGGER_SPEC: OnceLock<Option<PathBuf>> = OnceLock::new();
-
-/// Choose the tagger of [`Pipeline::global`] (before its first use).
-pub fn set_tagger(spec: &str) -> Result<()> {
-    let choice = match spec {
-        "perceptron" | "" => None,
-        s => match s.strip_prefix("bert:") {
-            Some(dir) => {
-                let d = PathBuf::from(dir);
-                for f in ["config.json", "model.safetensors"] {
-                    if !d.join(f).is_file() {
-                        return Err(Error::Usage(format!(
-                            "--tagger bert:{dir}: no {f} there (a Hugging Face BERT token-classification folder)"
-                        )));
-                    }
-                }
-                Some(d)
-            }
-            None => {
-                return Err(Error::Usage(format!(
-                    "--tagger `{s}`: expected `perceptron` or `bert:DIR`"
-                )))
-            }
-        },
-    };
-    if TAGGER_SPEC.set(choice.clone()).is_err() && TAGGER_SPEC.get() != Some(&choice) {
-        return Err(Error::Usage("the tagger is already chosen".into()));
-    }
-    Ok(())
+/// Which syntax pipeline a run uses: the built-in perceptrons, or a local
+/// Hugging Face BERT token classifier in front of the perceptron parser
+/// (`--tagger bert:DIR`). It travels in [`crate::analyze::Settings`].
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Default)]
+pub enum PipelineChoice {
+    /// The perceptron tagger and parser under [`models_dir`].
+    #[default]
+    Perceptron,
+    /// A BERT POS tagger (a Hugging Face token-classification folder) whose
+    /// tags feed the perceptron parser.
+    Bert(PathBuf),
 }
 
-/// The first failure of the BERT tagger inside a parallel run (reported by
-/// [`bert_error`] when the run ends, instead of a panic in a worker).
-static BERT_ERROR: OnceLock<String> = OnceLock::new();
+impl std::str::FromStr for PipelineChoice {
+    type Err = Error;
 
-/// The BERT tagger's first failure, if any.
-pub fn bert_error() -> Result<()> {
-    match BERT_ERROR.get() {
-        Some(e) => Err(Error::Other(format!("BERT tagger: {e}"))),
-        None => Ok(()),
+    /// `perceptron` (or empty) or `bert:DIR`; the folder must hold
+    /// `config.json` and `model.safetensors`.
+    fn from_str(spec: &str) -> Result<PipelineChoice> {
+        match spec {
+            "perceptron" | "" => Ok(PipelineChoice::Perceptron),
+            s => match s.strip_prefix("bert:") {
+                Some(dir) => {
+                    let d = PathBuf::from(dir);
+                    for f in ["config.json", "model.safetensors"] {
+                        if !d.join(f).is_file() {
+                            return Err(Error::Usage(format!(
+                                "--tagger bert:{dir}: no {f} there (a Hugging Face BERT token-classification folder)"
+                            )));
+                        }
+                    }
+                    Ok(PipelineChoice::Bert(d))
+                }
+                None => Err(Error::Usage(format!(
+                    "--tagger `{s}`: expected `perceptron` or `bert:DIR`"
+                ))),
+            },
+        }
     }
 }
 
@@ -167,36 +163,47 @@ impl Pipeline {
         Ok(self)
     }
 
-    /// The default pipeline, loaded once.
-    pub fn global() -> Result<&'static Pipeline> {
-        static P: OnceLock<std::result::Result<Pipeline, String>> = OnceLock::new();
-        P.get_or_init(|| {
-            let p = Pipeline::load(&models_dir()).map_err(|e| e.to_string())?;
-            match TAGGER_SPEC.get().cloned().flatten() {
-                Some(dir) => p.with_bert(&dir).map_err(|e| e.to_string()),
-                None => Ok(p),
-            }
-        })
-        .as_ref()
-        .map_err(|e| Error::Other(format!("cannot load the syntax models: {e}")))
+    /// The pipeline for `choice`, loaded once per process and kept (a cache
+    /// keyed by the choice; a failed load is returned, not remembered).
+    pub fn cached(choice: &PipelineChoice) -> Result<&'static Pipeline> {
+        type Cache = std::sync::Mutex<Vec<(PipelineChoice, &'static Pipeline)>>;
+        static CACHE: OnceLock<Cache> = OnceLock::new();
+        let cache = CACHE.get_or_init(Default::default);
+        let mut held = cache
+            .lock()
+            .map_err(|_| Error::Other("the syntax model cache is poisoned".into()))?;
+        if let Some((_, p)) = held.iter().find(|(c, _)| c == choice) {
+            return Ok(p);
+        }
+        let p = Pipeline::load(&models_dir())
+            .map_err(|e| Error::Other(format!("cannot load the syntax models: {e}")))?;
+        let p = match choice {
+            PipelineChoice::Perceptron => p,
+            PipelineChoice::Bert(dir) => p.with_bert(dir)?,
+        };
+        let p: &'static Pipeline = Box::leak(Box::new(p));
+        held.push((choice.clone(), p));
+        Ok(p)
     }
 
     /// Tag and parse every sentence of a document, filling its syntax layer.
-    pub fn annotate(&self, doc: &mut Doc) {
+    pub fn annotate(&self, doc: &mut Doc) -> Result<()> {
         self.annotate_with(doc, true)
     }
 
     /// Tag every sentence of a document and, with `parse`, parse it too;
     /// without, every word is left as its own root (label 0), for metrics
-    /// that read only the tags.
-    pub fn annotate_with(&self, doc: &mut Doc, parse: bool) {
+    /// that read only the tags. A BERT tagger's failure is returned.
+    pub fn annotate_with(&self, doc: &mut Doc, parse: bool) -> Result<()> {
         let n = doc.tokens.len();
         let mut syn = crate::doc::Syntax {
             tags: Vec::with_capacity(n),
             heads: Vec::with_capacity(n),
             labels: Vec::with_capacity(n),
         };
-        let bert_tags = self.bert.as_ref().map(|(bert, map)| {
+        let bert_tags = match self.bert.as_ref() {
+            None => None,
+            Some((bert, map)) => {
             let sents: Vec<Vec<&str>> = doc
                 .sents
                 .iter()
@@ -206,17 +213,16 @@ impl Pipeline {
                         .collect()
                 })
                 .collect();
-            match bert.tag(&sents) {
-                Ok(t) => t
-                    .into_iter()
+            let t = bert
+                .tag(&sents)
+                .map_err(|e| Error::Other(format!("BERT tagger: {e}")))?;
+            Some(
+                t.into_iter()
                     .map(|s| s.into_iter().map(|l| map[l]).collect::<Vec<u16>>())
-                    .collect(),
-                Err(e) => {
-                    let _ = BERT_ERROR.set(e.to_string());
-                    Vec::new()
-                }
+                    .collect::<Vec<_>>(),
+            )
             }
-        });
+        };
         for (si, &(a, b)) in doc.sents.iter().enumerate() {
             let (a, b) = (a as usize, b as usize);
             let words: Vec<&str> = (a..b).map(|i| doc.token_text(i)).collect();
@@ -236,6 +242,7 @@ impl Pipeline {
             }
         }
         doc.syntax = Some(syn);
+        Ok(())
     }
 
     /// Heads of sentence `[a, b)` of a parsed document, as indices within

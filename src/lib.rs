@@ -22,7 +22,8 @@ pub mod generate;
 #[cfg(feature = "planning")]
 pub mod lm;
 pub mod metrics;
-
+#[cfg(feature = "transformer")]
+pub mod nn;
 pub mod report;
 #[cfg(feature = "planning")]
 pub mod serve;

@@ -16,7 +16,7 @@ fn fixtures() -> PathBuf {
 }
 
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
-    corplex::lm::ops::max_abs_diff(a, b).unwrap()
+    corplex::nn::ops::max_abs_diff(a, b).unwrap()
 }
 
 fn load_fixture() -> (Config, HashMap<String, Tensor>, HashMap<String, Tensor>) {
@@ -140,7 +140,7 @@ fn gpt2_adamw_step_matches_pytorch() {
 
 #[test]
 fn bert_token_classification_logits_match_transformers() {
-    use corplex::lm::bert::{BertConfig, BertTagger};
+    use corplex::nn::bert::{BertConfig, BertTagger};
     let dev = Device::Cpu;
     let dir = fixtures().join("bert");
     let config: BertConfig =
@@ -174,7 +174,7 @@ fn bert_token_classification_logits_match_transformers() {
 
 #[test]
 fn bert_pos_backend_tags_words_from_a_folder() {
-    let pos = corplex::lm::bert::BertPos::load(&fixtures().join("bert")).unwrap();
+    let pos = corplex::nn::bert::BertPos::load(&fixtures().join("bert")).unwrap();
     // Row 0 of the fixture is exactly this sentence's WordPiece ids:
     // [CLS] the robot pick ##s up the red block [SEP].
     let sents = vec![vec!["The", "robot", "picks", "up", "the", "red", "block"]];

@@ -13,13 +13,13 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::lm::cerr;
 use crate::lm::data::Example;
 use crate::lm::gpt2::{Config, Gpt2};
 use crate::lm::parallel::{auto_shards, Shards};
 use crate::lm::sample::generate_ids;
 use crate::lm::train::{clip_scale, AdamW, TrainConfig};
 use crate::lm::Sampling;
+use crate::nn::cerr;
 
 /// One measured shape.
 #[derive(Debug, Clone, Serialize)]

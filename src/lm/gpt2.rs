@@ -174,7 +174,7 @@ struct LayerNorm {
 
 impl LayerNorm {
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        crate::lm::ops::layer_norm(x, &self.w, &self.b, self.eps)
+        crate::nn::ops::layer_norm(x, &self.w, &self.b, self.eps)
     }
 }
 
@@ -495,7 +495,7 @@ mod tests {
             .forward(&ids.narrow(1, 3, 2).unwrap(), None, None, Some(&mut cache))
             .unwrap();
         let inc = Tensor::cat(&[a, b], 1).unwrap();
-        let diff = crate::lm::ops::max_abs_diff(&full, &inc).unwrap();
+        let diff = crate::nn::ops::max_abs_diff(&full, &inc).unwrap();
         assert!(diff < 1e-5, "{diff}");
         assert_eq!(
             cfg.n_params(),

@@ -1,10 +1,11 @@
-//! Language models on candle: GPT-2 planning and a transformer POS backend.
+//! Language models on candle: GPT-2 planning (on the shared pieces in
+//! [`crate::nn`]: LayerNorm, weight loading, candle errors).
 //!
 //! The stages, in order: [`tokenizer`] (byte-level BPE with the study's
 //! special tokens) → [`data`] (COST records → training text → ids, split,
 //! batches) → [`gpt2`] (the model, one file) → [`train`] (the loop, one
 //! file, its gradients from [`parallel`] shards, weight gradients written
-//! through the [`grad_sink`]) → [`model_dir`] (Hugging Face folder layout) → [`sample`] (KV-cache
+//! through the [`ops::grad_sink`]) → [`model_dir`] (Hugging Face folder layout) → [`sample`] (KV-cache
 //! sampling, the [`sample::Planner`], with optional [`grounding`]) → [`commands`] (`train`, `plan`).
 //!
 //! [`Generator`] is the seam that `plan`, `evaluate --model` and `serve`
@@ -12,11 +13,9 @@
 
 pub mod api;
 pub mod bench;
-pub mod bert;
 pub mod commands;
 pub mod data;
 pub mod gpt2;
-pub mod grad_sink;
 pub mod grounding;
 pub mod model_dir;
 pub mod ops;
@@ -49,11 +48,6 @@ pub fn flush_denormals() {
         csr |= 0x8040;
         std::arch::asm!("ldmxcsr [{}]", in(reg) &csr, options(nostack, readonly));
     }
-}
-
-/// A candle error as corplex's (exit status 1: a model failure, not bad input).
-pub(crate) fn cerr(e: candle_core::Error) -> crate::error::Error {
-    crate::error::Error::Other(format!("model: {e}"))
 }
 
 /// Load a trained planner folder as a [`Generator`].

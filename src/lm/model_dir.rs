@@ -10,6 +10,7 @@ use candle_core::{Device, Tensor};
 use crate::error::{Error, Result};
 use crate::lm::gpt2::{Config, Gpt2};
 use crate::lm::tokenizer::Bpe;
+use crate::nn::weights::load_f32;
 
 /// Write a GPT-2 `config.json` that both corplex and `transformers` read.
 pub fn write_config(path: &Path, c: &Config) -> Result<()> {
@@ -45,16 +46,6 @@ pub fn write_weights(path: &Path, w: &HashMap<String, Tensor>) -> Result<()> {
     tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
     tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
     Ok(())
-}
-
-/// Every tensor of a safetensors file, as f32 (checkpoints may be f16/bf16).
-pub fn load_f32(path: &Path, dev: &Device) -> Result<HashMap<String, Tensor>> {
-    let bad = |e: candle_core::Error| Error::Other(format!("{}: {e}", path.display()));
-    candle_core::safetensors::load(path, dev)
-        .map_err(bad)?
-        .into_iter()
-        .map(|(k, t)| Ok((k, t.to_dtype(candle_core::DType::F32).map_err(bad)?)))
-        .collect()
 }
 
 /// The tokenizer of a model folder.

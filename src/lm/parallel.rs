@@ -84,7 +84,7 @@ fn shard_grads(
     let loss = summed_loss(model, b, denom, dev)?;
     let lv = loss.to_scalar::<f32>()? as f64;
     // The weight gradients come from the sink, the rest from candle.
-    let (g, mut sunk) = crate::lm::grad_sink::collect(|| (loss * weight)?.backward())?;
+    let (g, mut sunk) = crate::lm::ops::grad_sink::collect(|| (loss * weight)?.backward())?;
     // A variable's gradient can still carry the forward graph (candle
     // detaches only inner nodes): detach, or it would keep it alive.
     let grads = params
@@ -367,11 +367,11 @@ mod tests {
         // bias of the four linear layers of each of the 2 blocks, none of
         // them in candle's store.
         let loss = summed_loss(&model, &Batch::new(&refs, 0), denom, &dev).unwrap();
-        let (g, sunk) = crate::lm::grad_sink::collect(|| loss.backward()).unwrap();
+        let (g, sunk) = crate::lm::ops::grad_sink::collect(|| loss.backward()).unwrap();
         assert_eq!(sunk.len(), 2 + 8 * 2);
         assert!(sunk.contains_key(&model.wte().id()));
         assert!(g.get(model.wte()).is_none());
-        assert!(!crate::lm::grad_sink::active());
+        assert!(!crate::lm::ops::grad_sink::active());
     }
 
     #[test]

@@ -10,11 +10,11 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
 use crate::lm::api::{FinishReason, Generation, Generator, Sampling};
-use crate::lm::cerr;
 use crate::lm::gpt2::{Gpt2, KvCache};
 use crate::lm::grounding::{Affordance, Grounding, TokenWords};
 use crate::lm::model_dir;
 use crate::lm::tokenizer::Bpe;
+use crate::nn::cerr;
 
 /// Pick the next token from one row of logits.
 pub fn pick(logits: &[f32], s: &Sampling, rng: &mut ChaCha8Rng) -> u32 {

@@ -21,9 +21,10 @@ use crate::cost::Dataset;
 use crate::error::{Error, Result};
 use crate::lm::data::{self, Batch, Example, LossOn};
 use crate::lm::gpt2::{Config, Gpt2};
+use crate::lm::model_dir;
 use crate::lm::parallel::Shards;
 use crate::lm::tokenizer::Bpe;
-use crate::lm::{cerr, model_dir};
+use crate::nn::cerr;
 
 /// Every hyperparameter of a run (saved as `train_config.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

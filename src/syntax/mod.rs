@@ -70,7 +70,7 @@ pub struct Pipeline {
     /// A BERT token classifier that replaces the perceptron's tags
     /// (`--tagger bert:DIR`), with each of its labels mapped to the
     /// perceptron's (XPOS, UPOS) class of the same XPOS.
-    pub bert: Option<(crate::lm::bert::BertPos, Vec<u16>)>,
+    pub bert: Option<(crate::nn::bert::BertPos, Vec<u16>)>,
 }
 
 /// Which syntax pipeline a run uses: the built-in perceptrons, or a local
@@ -142,7 +142,7 @@ impl Pipeline {
     /// Put a BERT POS tagger in front (its tags feed the parser and the
     /// metrics). Labels that are not an XPOS the parser knows are an error.
     pub fn with_bert(mut self, dir: &Path) -> Result<Pipeline> {
-        let bert = crate::lm::bert::BertPos::load(dir)?;
+        let bert = crate::nn::bert::BertPos::load(dir)?;
         let mut map = Vec::new();
         for l in bert.labels() {
             let x = xpos_alias(l);

@@ -78,7 +78,7 @@ struct Norm {
 
 impl Norm {
     fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        crate::lm::ops::layer_norm(x, &self.w, &self.b, self.eps)
+        crate::nn::ops::layer_norm(x, &self.w, &self.b, self.eps)
     }
 }
 
@@ -232,7 +232,7 @@ impl BertPos {
             )
         })?;
         let wp = dir.join("model.safetensors");
-        let w = crate::lm::model_dir::load_f32(&wp, &dev)?;
+        let w = crate::nn::weights::load_f32(&wp, &dev)?;
         let model = BertTagger::from_tensors(config, &w)
             .map_err(|e| Error::Other(format!("{}: {e}", dir.display())))?;
         let tj = dir.join("tokenizer.json");

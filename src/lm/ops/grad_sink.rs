@@ -8,9 +8,9 @@
 //! 124 M parameters several gigabytes a step, which on two cores costs as
 //! much as a good part of the arithmetic.
 //!
-//! So the ops that produce weight gradients ([`crate::lm::ops::linear`],
-//! [`crate::lm::ops::embedding`] and the tied head of
-//! [`crate::lm::ops::head_cross_entropy`]) write them here when a sink is
+//! So the ops that produce weight gradients ([`linear`](fn@super::linear),
+//! [`embedding`](super::embedding) and the tied head of
+//! [`head_cross_entropy`](super::head_cross_entropy)) write them here when a sink is
 //! active on the thread that runs the backward pass ([`collect`]): gemm
 //! writes the first contribution straight into a fresh buffer, and later
 //! ones add into it in place. Without a sink the ops return their

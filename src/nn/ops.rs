@@ -1,0 +1,266 @@
+//! Fused LayerNorm with its backward pass, and the CPU storage access
+//! that corplex's custom candle ops share ([`contiguous`],
+//! [`contiguous_mut`], [`with_cpu_f32`]).
+
+use candle_core::{CpuStorage, Layout, Shape, Tensor, D};
+use rayon::prelude::*;
+
+/// A CPU storage's values of a contiguous layout (an error otherwise).
+pub fn contiguous<'a, T: candle_core::WithDType>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    what: &str,
+) -> candle_core::Result<&'a [T]> {
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("corplex {what}: input must be contiguous")
+    };
+    Ok(&s.as_slice::<T>()?[a..b])
+}
+
+/// A CPU storage's f32 values of a contiguous layout, mutable (an error
+/// otherwise).
+pub fn contiguous_mut<'a>(
+    s: &'a mut CpuStorage,
+    l: &Layout,
+    what: &str,
+) -> candle_core::Result<&'a mut [f32]> {
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("corplex {what}: tensor must be contiguous")
+    };
+    match s {
+        CpuStorage::F32(v) => Ok(&mut v[a..b]),
+        _ => candle_core::bail!("corplex {what}: f32 only"),
+    }
+}
+
+/// Run `f` on a CPU f32 tensor's values (made contiguous first).
+pub fn with_cpu_f32<R>(
+    t: &Tensor,
+    what: &str,
+    f: impl FnOnce(&[f32]) -> candle_core::Result<R>,
+) -> candle_core::Result<R> {
+    let t = t.contiguous()?;
+    let (s, l) = t.storage_and_layout();
+    let candle_core::Storage::Cpu(cs) = &*s else {
+        candle_core::bail!("corplex {what}: not on the CPU")
+    };
+    f(contiguous::<f32>(cs, l, what)?)
+}
+
+/// Largest absolute difference between two tensors of one shape.
+pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
+    (a - b)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()
+}
+
+/// LayerNorm over the last dimension: `(x − mean) / √(var + eps) · w + b`
+/// (population variance, as PyTorch). Fused on CPU f32: one pass forward,
+/// one pass backward giving `dx`, `dw` and `db` together.
+pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> candle_core::Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        return x
+            .contiguous()?
+            .apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNorm { eps });
+    }
+    let mean = x.mean_keepdim(D::Minus1)?;
+    let xc = x.broadcast_sub(&mean)?;
+    let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+    xc.broadcast_div(&(var + eps)?.sqrt()?)?
+        .broadcast_mul(w)?
+        .broadcast_add(b)
+}
+
+/// Rows per parallel work unit of the LayerNorm kernels (fixed, so sums
+/// are the same whatever the thread count).
+const LN_ROWS: usize = 64;
+
+/// Mean and 1/√(var + eps) of one row.
+#[inline]
+fn row_stats(x: &[f32], eps: f32) -> (f32, f32) {
+    let n = x.len() as f32;
+    let mean = x.iter().sum::<f32>() / n;
+    let var = x.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    (mean, 1.0 / (var + eps).sqrt())
+}
+
+struct LayerNorm {
+    eps: f64,
+}
+
+impl candle_core::CustomOp3 for LayerNorm {
+    fn name(&self) -> &'static str {
+        "corplex-layer-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous::<f32>(s1, l1, "layer norm")?;
+        let w = contiguous::<f32>(s2, l2, "layer norm")?;
+        let b = contiguous::<f32>(s3, l3, "layer norm")?;
+        let c = w.len();
+        if c == 0 || x.len() % c != 0 || b.len() != c {
+            candle_core::bail!("corplex layer norm: weight {c} does not divide input")
+        }
+        let eps = self.eps as f32;
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(c * LN_ROWS)
+            .zip(x.par_chunks(c * LN_ROWS))
+            .for_each(|(y, x)| {
+                for (y, x) in y.chunks_mut(c).zip(x.chunks(c)) {
+                    let (mean, rstd) = row_stats(x, eps);
+                    for i in 0..c {
+                        y[i] = (x[i] - mean) * rstd * w[i] + b[i];
+                    }
+                }
+            });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let c = w.elem_count();
+        let n = x.elem_count();
+        let all = x.apply_op3_no_bwd(w, &grad.contiguous()?, &LayerNormGrad { eps: self.eps })?;
+        let dx = all.narrow(0, 0, n)?.reshape(x.shape())?;
+        let dw = all.narrow(0, n, c)?.reshape(w.shape())?;
+        let db = all.narrow(0, n + c, c)?.reshape(w.shape())?;
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+/// LayerNorm's backward: `[dx (flat), dw, db]` in one vector.
+struct LayerNormGrad {
+    eps: f64,
+}
+
+impl candle_core::CustomOp3 for LayerNormGrad {
+    fn name(&self) -> &'static str {
+        "corplex-layer-norm-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous::<f32>(s1, l1, "layer norm grad")?;
+        let w = contiguous::<f32>(s2, l2, "layer norm grad")?;
+        let g = contiguous::<f32>(s3, l3, "layer norm grad")?;
+        let c = w.len();
+        let n = x.len();
+        let eps = self.eps as f32;
+        let mut out = vec![0f32; n + 2 * c];
+        let (dx, _) = out.split_at_mut(n);
+        // Per work unit: dx rows, and partial dw/db, reduced in order below.
+        let partials: Vec<Vec<f32>> = dx
+            .par_chunks_mut(c * LN_ROWS)
+            .zip(x.par_chunks(c * LN_ROWS).zip(g.par_chunks(c * LN_ROWS)))
+            .map(|(dx, (x, g))| {
+                let mut part = vec![0f32; 2 * c];
+                let mut xhat = vec![0f32; c];
+                for ((dx, x), g) in dx.chunks_mut(c).zip(x.chunks(c)).zip(g.chunks(c)) {
+                    let (mean, rstd) = row_stats(x, eps);
+                    let (mut s1, mut s2) = (0f32, 0f32);
+                    for i in 0..c {
+                        xhat[i] = (x[i] - mean) * rstd;
+                        let gx = g[i] * w[i];
+                        s1 += gx;
+                        s2 += gx * xhat[i];
+                        part[i] += g[i] * xhat[i];
+                        part[c + i] += g[i];
+                    }
+                    let (m1, m2) = (s1 / c as f32, s2 / c as f32);
+                    for i in 0..c {
+                        dx[i] = rstd * (g[i] * w[i] - m1 - xhat[i] * m2);
+                    }
+                }
+                part
+            })
+            .collect();
+        let tail = &mut out[n..];
+        for p in &partials {
+            for (t, v) in tail.iter_mut().zip(p) {
+                *t += v;
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from(n + 2 * c)))
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    #[test]
+    fn fused_layer_norm_matches_the_composed_one_and_its_gradients() {
+        let dev = Device::Cpu;
+        let data: Vec<f32> = (0..3 * 5 * 8)
+            .map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.3)
+            .collect();
+        let x = Var::from_tensor(&Tensor::from_vec(data, (3, 5, 8), &dev).unwrap()).unwrap();
+        let w = Var::from_tensor(
+            &Tensor::new(&[1.0f32, 0.5, -0.3, 2.0, 1.1, 0.9, -1.2, 0.7], &dev).unwrap(),
+        )
+        .unwrap();
+        let b = Var::from_tensor(
+            &Tensor::new(&[0.1f32, -0.2, 0.3, 0.0, 0.5, -0.6, 0.7, 0.2], &dev).unwrap(),
+        )
+        .unwrap();
+        let coef = Tensor::from_vec(
+            (0..120).map(|i| (i % 7) as f32 - 3.0).collect::<Vec<_>>(),
+            (3, 5, 8),
+            &dev,
+        )
+        .unwrap();
+        let fused = layer_norm(x.as_tensor(), w.as_tensor(), b.as_tensor(), 1e-5).unwrap();
+        let mean = x.as_tensor().mean_keepdim(D::Minus1).unwrap();
+        let xc = x.as_tensor().broadcast_sub(&mean).unwrap();
+        let var = xc.sqr().unwrap().mean_keepdim(D::Minus1).unwrap();
+        let composed = xc
+            .broadcast_div(&(var + 1e-5).unwrap().sqrt().unwrap())
+            .unwrap()
+            .broadcast_mul(w.as_tensor())
+            .unwrap()
+            .broadcast_add(b.as_tensor())
+            .unwrap();
+        assert!(max_abs_diff(&fused, &composed).unwrap() < 1e-5);
+        assert_same_gradients(&fused, &composed, &coef, &[&x, &w, &b], 1e-4);
+    }
+
+    /// The gradients of Σ coef ⊙ fused and Σ coef ⊙ composed agree on `vars`.
+    pub(crate) fn assert_same_gradients(
+        fused: &Tensor,
+        composed: &Tensor,
+        coef: &Tensor,
+        vars: &[&Var],
+        tol: f32,
+    ) {
+        let grads = |t: &Tensor| (t * coef).unwrap().sum_all().unwrap().backward().unwrap();
+        let (gf, gc) = (grads(fused), grads(composed));
+        for v in vars {
+            let d = max_abs_diff(
+                gf.get(v.as_tensor()).unwrap(),
+                gc.get(v.as_tensor()).unwrap(),
+            )
+            .unwrap();
+            assert!(d < tol, "{d}");
+        }
+    }
+}

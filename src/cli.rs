@@ -4,12 +4,12 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::analyze::output;
 use crate::analyze::{analyze_spec, CorpusResult, Settings};
 use crate::corpus::{CorpusSpec, Format, Per, ReadOptions, Role, StepsText};
 use crate::error::Result;
 use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::Groups;
-use crate::analyze::output;
 use crate::syntax::tree::TreeStyle;
 
 /// corplex: linguistic complexity of text corpora.

@@ -16,9 +16,9 @@ pub mod corpus;
 pub mod cost;
 pub mod doc;
 pub mod error;
-pub mod io;
 #[cfg(feature = "planning")]
 pub mod generate;
+pub mod io;
 #[cfg(feature = "planning")]
 pub mod lm;
 pub mod metrics;

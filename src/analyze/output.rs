@@ -96,4 +96,3 @@ pub fn write_all(dir: &Path, results: &[CorpusResult]) -> Result<()> {
     write_atomic(&dir.join("metrics.md"), markdown(results).as_bytes())?;
     Ok(())
 }
-

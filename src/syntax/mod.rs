@@ -204,23 +204,23 @@ impl Pipeline {
         let bert_tags = match self.bert.as_ref() {
             None => None,
             Some((bert, map)) => {
-            let sents: Vec<Vec<&str>> = doc
-                .sents
-                .iter()
-                .map(|&(a, b)| {
-                    (a as usize..b as usize)
-                        .map(|i| doc.token_text(i))
-                        .collect()
-                })
-                .collect();
-            let t = bert
-                .tag(&sents)
-                .map_err(|e| Error::Other(format!("BERT tagger: {e}")))?;
-            Some(
-                t.into_iter()
-                    .map(|s| s.into_iter().map(|l| map[l]).collect::<Vec<u16>>())
-                    .collect::<Vec<_>>(),
-            )
+                let sents: Vec<Vec<&str>> = doc
+                    .sents
+                    .iter()
+                    .map(|&(a, b)| {
+                        (a as usize..b as usize)
+                            .map(|i| doc.token_text(i))
+                            .collect()
+                    })
+                    .collect();
+                let t = bert
+                    .tag(&sents)
+                    .map_err(|e| Error::Other(format!("BERT tagger: {e}")))?;
+                Some(
+                    t.into_iter()
+                        .map(|s| s.into_iter().map(|l| map[l]).collect::<Vec<u16>>())
+                        .collect::<Vec<_>>(),
+                )
             }
         };
         for (si, &(a, b)) in doc.sents.iter().enumerate() {

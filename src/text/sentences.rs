@@ -12,8 +12,8 @@
 //! Abbreviations (`Dr.`, `e.g.`) and decimals (`3.5`) are single tokens, so
 //! their periods never end a sentence.
 
-use crate::text::token::{Gap, Token, TokenKind};
 use crate::text::chars::{is_closer, is_terminal};
+use crate::text::token::{Gap, Token, TokenKind};
 
 /// Sentence bounds of `tokens` (from [`crate::text::tokenize::tokenize`] over
 /// `text`) as token ranges `[start, end)`.

@@ -12,8 +12,8 @@
 
 use unicode_segmentation::UnicodeSegmentation;
 
-use crate::text::token::{Chunk, Gap, Token, TokenKind};
 use crate::text::chars::{is_ascii_space_byte, is_pictograph, is_punct_char, is_space};
+use crate::text::token::{Chunk, Gap, Token, TokenKind};
 
 /// Abbreviations that keep their trailing period (lowercase, without it).
 const ABBREVIATIONS: &[&str] = &[

@@ -163,6 +163,11 @@ fn spacy_peer(py: &Path, peers: &Path, name: &str, spec: &str) -> Result<(f64, f
 /// Run the benchmark and print a table.
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.peer == Peer::Torch {
+        #[cfg(not(feature = "planning"))]
+        return Err(Error::Usage(
+            "--peer torch: this build has no `planning` feature".into(),
+        ));
+        #[cfg(feature = "planning")]
         crate::lm::bench::run(args.python.as_deref(), args.out.as_deref(), args.repeat)?;
         return Ok(());
     }

@@ -45,3 +45,65 @@ pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
     s.push('\n');
     write_atomic(path, s.as_bytes())
 }
+
+/// A CSV document written row by row through the `csv` crate: RFC 4180
+/// quoting (a field is quoted only when it holds a comma, a quote, CR or
+/// LF) and `\n` line ends, for every CSV file corplex writes.
+pub struct CsvText(csv::Writer<Vec<u8>>);
+
+impl Default for CsvText {
+    fn default() -> Self {
+        CsvText::new()
+    }
+}
+
+impl CsvText {
+    /// An empty document.
+    pub fn new() -> CsvText {
+        CsvText(
+            csv::WriterBuilder::new()
+                .terminator(csv::Terminator::Any(b'\n'))
+                .flexible(true)
+                .from_writer(Vec::new()),
+        )
+    }
+
+    /// Append one row.
+    pub fn row<I, T>(&mut self, fields: I) -> &mut CsvText
+    where
+        I: IntoIterator<Item = T>,
+        T: AsRef<[u8]>,
+    {
+        self.0
+            .write_record(fields)
+            .expect("writing CSV into memory cannot fail");
+        self
+    }
+
+    /// The document's text.
+    pub fn finish(self) -> String {
+        let bytes = self
+            .0
+            .into_inner()
+            .expect("flushing CSV into memory cannot fail");
+        String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_quotes_only_what_needs_it() {
+        let mut c = CsvText::new();
+        c.row(["id", "text"]);
+        c.row(["a,b", "say \"hi\""]);
+        c.row(["line\nbreak", "cr\r"]);
+        c.row(["plain", ""]);
+        assert_eq!(
+            c.finish(),
+            "id,text\n\"a,b\",\"say \"\"hi\"\"\"\n\"line\nbreak\",\"cr\r\"\nplain,\n"
+        );
+    }
+}

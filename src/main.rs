@@ -4,6 +4,7 @@
 fn main() {
     use clap::Parser;
     tune_allocator();
+    #[cfg(feature = "planning")]
     if std::env::var_os("CORPLEX_KEEP_DENORMALS").is_none() {
         corplex::lm::flush_denormals();
     }

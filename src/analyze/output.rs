@@ -7,7 +7,7 @@ use comfy_table::{presets, CellAlignment, Table};
 
 use crate::analyze::CorpusResult;
 use crate::error::Result;
-use crate::io::write_atomic;
+use crate::io::{write_atomic, CsvText};
 use crate::metrics::Summary;
 
 /// The aligned table printed on the terminal.
@@ -26,24 +26,16 @@ pub fn table(results: &[CorpusResult]) -> String {
     t.to_string()
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 /// `metrics.csv`: the fixed columns, full precision.
 pub fn csv(results: &[CorpusResult]) -> String {
-    let mut out = Summary::COLUMNS.join(",");
-    out.push('\n');
+    let mut out = CsvText::new();
+    out.row(Summary::COLUMNS);
     for r in results {
         let s = &r.summary;
         let u = |v: Option<u64>| v.map(|v| v.to_string()).unwrap_or_default();
         let f = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
-        let row = [
-            csv_field(&s.corpus),
+        out.row([
+            s.corpus.clone(),
             s.items.to_string(),
             u(s.sentences),
             u(s.words),
@@ -57,11 +49,9 @@ pub fn csv(results: &[CorpusResult]) -> String {
             f(s.entropy_nn),
             f(s.entropy_vb),
             f(s.entropy_ad),
-        ];
-        out.push_str(&row.join(","));
-        out.push('\n');
+        ]);
     }
-    out
+    out.finish()
 }
 
 /// `metrics.json`: every field of every corpus.

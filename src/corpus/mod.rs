@@ -16,6 +16,7 @@ pub mod fieldpath;
 pub mod json;
 pub mod lima;
 pub mod lines;
+#[cfg(feature = "tables")]
 pub mod table;
 pub mod tfrecord;
 
@@ -488,9 +489,19 @@ pub fn read_spec(
             Format::Lines => lines::read(path, field, opts, c, &mut report, sink)?,
             Format::Jsonl => json::read_jsonl(path, field, opts, c, &mut report, sink)?,
             Format::Json => json::read_json(path, field, opts, c, &mut report, sink)?,
+            #[cfg(feature = "tables")]
             Format::Csv => table::read_csv(path, field, opts, c, &mut report, sink)?,
+            #[cfg(feature = "tables")]
             Format::Tsv => table::read_tsv(path, field, opts, c, &mut report, sink)?,
+            #[cfg(feature = "tables")]
             Format::Parquet => table::read_parquet(path, field, opts, c, &mut report, sink)?,
+            #[cfg(not(feature = "tables"))]
+            Format::Csv | Format::Tsv | Format::Parquet => {
+                return Err(Error::input(
+                    Location::file(path),
+                    "CSV, TSV and Parquet corpora need the `tables` feature (this build has none)",
+                ))
+            }
             Format::Lima => lima::read(path, opts, c, &mut report, sink)?,
             Format::Cost => cost::read(path, field, opts, c, &mut report, sink)?,
             Format::Conllu => conllu::read(path, opts, c, &mut report, sink)?,

@@ -1,6 +1,7 @@
 //! The study's two tables as CSV, Markdown and LaTeX (booktabs, variance in
 //! parentheses), with the registered-but-absent corpora listed.
 
+use crate::io::CsvText;
 use crate::metrics::Summary;
 
 /// One row of the tables: the metrics of a corpus with its label and group.
@@ -31,49 +32,41 @@ fn f(v: Option<f64>, d: usize) -> String {
     v.map(|x| format!("{x:.d$}")).unwrap_or_else(|| "–".into())
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 /// `complexity.csv`: Kincaid, depth mean, depth variance, #types.
 pub fn complexity_csv(rows: &[Row]) -> String {
-    let mut out = String::from("id,label,group,kincaid,depth_mean,depth_var,types\n");
+    let mut out = CsvText::new();
+    out.row(["id", "label", "group", "kincaid", "depth_mean", "depth_var", "types"]);
     for r in rows {
         let s = &r.summary;
-        out.push_str(&format!(
-            "{},{},{},{},{},{},{}\n",
-            csv_field(&r.id),
-            csv_field(&r.label),
-            csv_field(&r.group),
+        out.row([
+            r.id.clone(),
+            r.label.clone(),
+            r.group.clone(),
             f(s.kincaid, 4),
             f(s.depth_mean, 4),
             f(s.depth_var, 4),
-            s.types.map(|t| t.to_string()).unwrap_or_default()
-        ));
+            s.types.map(|t| t.to_string()).unwrap_or_default(),
+        ]);
     }
-    out
+    out.finish()
 }
 
 /// `pos_entropy.csv`: NN, VB, AD entropies.
 pub fn entropy_csv(rows: &[Row]) -> String {
-    let mut out = String::from("id,label,group,entropy_nn,entropy_vb,entropy_ad\n");
+    let mut out = CsvText::new();
+    out.row(["id", "label", "group", "entropy_nn", "entropy_vb", "entropy_ad"]);
     for r in rows {
         let s = &r.summary;
-        out.push_str(&format!(
-            "{},{},{},{},{},{}\n",
-            csv_field(&r.id),
-            csv_field(&r.label),
-            csv_field(&r.group),
+        out.row([
+            r.id.clone(),
+            r.label.clone(),
+            r.group.clone(),
             f(s.entropy_nn, 4),
             f(s.entropy_vb, 4),
-            f(s.entropy_ad, 4)
-        ));
+            f(s.entropy_ad, 4),
+        ]);
     }
-    out
+    out.finish()
 }
 
 /// `tables.md`: both tables and the absent corpora.

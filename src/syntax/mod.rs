@@ -70,6 +70,7 @@ pub struct Pipeline {
     /// A BERT token classifier that replaces the perceptron's tags
     /// (`--tagger bert:DIR`), with each of its labels mapped to the
     /// perceptron's (XPOS, UPOS) class of the same XPOS.
+    #[cfg(feature = "transformer")]
     pub bert: Option<(crate::nn::bert::BertPos, Vec<u16>)>,
 }
 
@@ -135,12 +136,14 @@ impl Pipeline {
         Ok(Pipeline {
             tagger: t?,
             parser: p?,
+            #[cfg(feature = "transformer")]
             bert: None,
         })
     }
 
     /// Put a BERT POS tagger in front (its tags feed the parser and the
     /// metrics). Labels that are not an XPOS the parser knows are an error.
+    #[cfg(feature = "transformer")]
     pub fn with_bert(mut self, dir: &Path) -> Result<Pipeline> {
         let bert = crate::nn::bert::BertPos::load(dir)?;
         let mut map = Vec::new();
@@ -179,7 +182,15 @@ impl Pipeline {
             .map_err(|e| Error::Other(format!("cannot load the syntax models: {e}")))?;
         let p = match choice {
             PipelineChoice::Perceptron => p,
+            #[cfg(feature = "transformer")]
             PipelineChoice::Bert(dir) => p.with_bert(dir)?,
+            #[cfg(not(feature = "transformer"))]
+            PipelineChoice::Bert(dir) => {
+                return Err(Error::Usage(format!(
+                    "--tagger bert:{}: this build has no `transformer` feature",
+                    dir.display()
+                )))
+            }
         };
         let p: &'static Pipeline = Box::leak(Box::new(p));
         held.push((choice.clone(), p));
@@ -201,6 +212,9 @@ impl Pipeline {
             heads: Vec::with_capacity(n),
             labels: Vec::with_capacity(n),
         };
+        #[cfg(not(feature = "transformer"))]
+        let bert_tags: Option<Vec<Vec<u16>>> = None;
+        #[cfg(feature = "transformer")]
         let bert_tags = match self.bert.as_ref() {
             None => None,
             Some((bert, map)) => {

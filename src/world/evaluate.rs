@@ -460,48 +460,46 @@ impl Report {
         }
         crate::io::write_atomic(&dir.join("results.jsonl"), r.as_bytes())?;
         let f3 = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.4}"));
-        let mut c = String::from(
-            "family,items,world_items,success_rate,executable_rate,format_valid_rate,grounded_rate,step_ratio\n",
-        );
+        let mut c = crate::io::CsvText::new();
+        c.row([
+            "family",
+            "items",
+            "world_items",
+            "success_rate",
+            "executable_rate",
+            "format_valid_rate",
+            "grounded_rate",
+            "step_ratio",
+        ]);
         for (f, r) in self
             .families
             .iter()
             .map(|(f, r)| (f.as_str(), r))
             .chain([("all", &self.overall)])
         {
-            c.push_str(&format!(
-                "{},{},{},{},{},{},{},{}\n",
-                csv_field(f),
-                r.items,
-                r.world_items,
+            c.row([
+                f.to_string(),
+                r.items.to_string(),
+                r.world_items.to_string(),
                 f3(r.success_rate),
                 f3(r.executable_rate),
                 f3(Some(r.format_valid_rate)),
                 f3(Some(r.grounded_rate)),
-                f3(r.step_ratio)
-            ));
+                f3(r.step_ratio),
+            ]);
         }
-        crate::io::write_atomic(&dir.join("families.csv"), c.as_bytes())?;
-        let mut f = String::from("index,family,reason,output\n");
+        crate::io::write_atomic(&dir.join("families.csv"), c.finish().as_bytes())?;
+        let mut f = crate::io::CsvText::new();
+        f.row(["index", "family", "reason", "output"]);
         for it in self.items.iter().filter(|i| i.failed()) {
-            f.push_str(&format!(
-                "{},{},{},{}\n",
-                it.index,
-                csv_field(it.family.as_deref().unwrap_or("")),
-                csv_field(it.reason.as_deref().unwrap_or("")),
-                csv_field(outputs.get(it.index).map_or("", String::as_str))
-            ));
+            f.row([
+                it.index.to_string().as_str(),
+                it.family.as_deref().unwrap_or(""),
+                it.reason.as_deref().unwrap_or(""),
+                outputs.get(it.index).map_or("", String::as_str),
+            ]);
         }
-        crate::io::write_atomic(&dir.join("failures.csv"), f.as_bytes())
-    }
-}
-
-/// RFC 4180 quoting.
-pub fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
+        crate::io::write_atomic(&dir.join("failures.csv"), f.finish().as_bytes())
     }
 }
 

@@ -211,7 +211,13 @@ fn compare_against_raw_and_profile_references() {
         &rt1["metrics"]["kincaid"][1],
     );
     assert!(ci[0].as_f64().unwrap() <= k && k <= ci[1].as_f64().unwrap());
-    assert!(rt1["depth_test"]["p"].as_f64().unwrap() >= 0.0);
+    // a two-sided p-value and a rank-biserial effect, both defined
+    let (p, r) = (
+        rt1["depth_test"]["p"].as_f64().unwrap(),
+        rt1["depth_test"]["effect_r"].as_f64().unwrap(),
+    );
+    assert!(p > 0.0 && p <= 1.0, "p = {p}");
+    assert!((-1.0..=1.0).contains(&r), "r = {r}");
     let unseen = rt1["unseen_token_share"].as_f64().unwrap();
     assert!(unseen > 0.0 && unseen < 1.0);
     assert!(out_dir.join("compare.csv").is_file() && out_dir.join("depth.png").is_file());
@@ -256,6 +262,194 @@ fn compare_against_raw_and_profile_references() {
         String::from_utf8_lossy(&again.stdout),
         String::from_utf8_lossy(&out.stdout)
     );
+}
+
+/// A metric of `compare`: name, value, 95% interval.
+type Estimate = (String, f64, Option<(f64, f64)>);
+
+/// The metrics of `compare.json` and `compare.csv` for corpus `id`.
+fn compare_metrics(dir: &std::path::Path, id: &str) -> Vec<Estimate> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("compare.json")).unwrap()).unwrap();
+    let c = v["corpora"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["id"] == id)
+        .unwrap_or_else(|| panic!("{id} not in compare.json"));
+    let csv = std::fs::read_to_string(dir.join("compare.csv")).unwrap();
+    let mut out = Vec::new();
+    for (m, val) in c["metrics"].as_object().unwrap() {
+        let v = val[0].as_f64().unwrap();
+        let ci = val[1]
+            .as_array()
+            .map(|a| (a[0].as_f64().unwrap(), a[1].as_f64().unwrap()));
+        // the CSV row says the same, at full precision
+        let row = csv
+            .lines()
+            .find(|l| l.starts_with(&format!("{id},")) && l.split(',').nth(2) == Some(m))
+            .unwrap_or_else(|| panic!("{id} {m} not in compare.csv"));
+        let f: Vec<&str> = row.split(',').collect();
+        // serde_json's reader (no float_roundtrip) may be one ulp off
+        // Rust's exact parse of the same digits
+        let same = |text: &str, json: f64| {
+            let x: f64 = text.parse().unwrap();
+            assert!(
+                (x - json).abs() <= 2.0 * f64::EPSILON * x.abs(),
+                "{row}: {x} vs {json}"
+            );
+        };
+        same(f[3], v);
+        if let Some((lo, hi)) = ci {
+            same(f[4], lo);
+            same(f[5], hi);
+        }
+        out.push((m.clone(), v, ci));
+    }
+    assert_eq!(out.len(), 7);
+    out
+}
+
+#[test]
+fn compare_estimates_are_analyzes_and_its_depth_test_tells_corpora_apart() {
+    let sh = shared();
+    let corpora = sh.join("corpora");
+    let profiles = concat!(env!("CARGO_MANIFEST_DIR"), "/reports/profiles");
+    let d = tempfile::tempdir().unwrap();
+    // the new corpus: RT-1's instructions (the same texts as the registered
+    // rt1 list) as JSONL, with a malformed record on line 101
+    let src =
+        std::fs::read_to_string(corpora.join("rt1/fractal20220817_instructions_multinet.jsonl"))
+            .unwrap();
+    let mut lines: Vec<&str> = src.lines().collect();
+    assert_eq!(lines.len(), 193);
+    lines.insert(100, "{\"instruction\": \"move the can");
+    let new = write(d.path(), "new.jsonl", (lines.join("\n") + "\n").as_bytes());
+    let spec = format!("{}#instruction", new.display());
+    // references: rt1 from its raw data, lima from its committed profile
+    let reg = write(
+        d.path(),
+        "registry.toml",
+        br#"
+[[corpus]]
+id = "rt1"
+label = "RT1"
+group = "robotics"
+spec = "rt1/fractal20220817_instructions_multinet.txt"
+source = "test"
+license = "test"
+citation = "test"
+
+[[corpus]]
+id = "lima"
+label = "Lima"
+group = "LLM"
+spec = "absent/lima.json#*"
+source = "test"
+license = "test"
+citation = "test"
+"#,
+    );
+    let out_dir = d.path().join("cmp");
+    let compare = |extra: &[&str]| {
+        let mut args = vec![
+            "compare",
+            spec.as_str(),
+            "--registry",
+            reg.to_str().unwrap(),
+            "--data",
+            corpora.to_str().unwrap(),
+            "--profiles",
+            profiles,
+            "--bootstrap",
+            "60",
+            "--seed",
+            "3",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        corplex(&args)
+    };
+    // the read options apply: without --skip-bad the record stops it, named
+    let out = compare(&[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("new.jsonl:101") && !err.contains("panicked"),
+        "{err}"
+    );
+    let out = compare(&["--skip-bad"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("skipped 1 malformed record") && err.contains("new.jsonl:101"),
+        "{err}"
+    );
+    // point estimates are analyze's, for the new corpus (same options) and a reference
+    let new_name = "new";
+    for (id, direct) in [
+        (
+            new_name,
+            analyze_json(&["--skip-bad", spec.as_str()]).remove(0),
+        ),
+        (
+            "rt1",
+            analyze_json(&[corpora
+                .join("rt1/fractal20220817_instructions_multinet.txt")
+                .to_str()
+                .unwrap()])
+            .remove(0),
+        ),
+    ] {
+        assert_eq!(direct["items"], 193);
+        for (m, v, ci) in compare_metrics(&out_dir, id) {
+            assert_eq!(
+                v,
+                direct[&m].as_f64().unwrap(),
+                "{id} {m}: compare vs analyze"
+            );
+            let (lo, hi) = ci.expect("raw corpora have intervals");
+            assert!(lo <= hi, "{id} {m}: [{lo}, {hi}]");
+            if m == "kincaid" || m.starts_with("depth") {
+                assert!(lo <= v && v <= hi, "{id} {m}: {v} not in [{lo}, {hi}]");
+                assert!(lo < hi, "{id} {m}: a degenerate interval");
+            }
+        }
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
+            .unwrap();
+    assert_eq!(v["new"], "new");
+    let by_id = |id: &str| {
+        v["corpora"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["id"] == id)
+            .unwrap()
+            .clone()
+    };
+    // the same texts: the same intervals (same seed), p = 1, r = 0, nothing unseen
+    let (a, b) = (by_id("new"), by_id("rt1"));
+    assert_eq!(a["metrics"], b["metrics"]);
+    let t = &b["depth_test"];
+    assert!(t["p"].as_f64().unwrap() > 0.99, "{t}");
+    assert!(t["effect_r"].as_f64().unwrap().abs() < 1e-9, "{t}");
+    assert_eq!(b["unseen_token_share"].as_f64().unwrap(), 0.0);
+    // robot commands against LIMA's prose: shallower trees, p tiny but positive
+    let lima = by_id("lima");
+    assert_eq!(lima["source"], "profile");
+    let t = &lima["depth_test"];
+    let p = t["p"].as_f64().unwrap();
+    assert!(p > 0.0 && p < 1e-6, "{t}");
+    assert!(t["effect_r"].as_f64().unwrap() < -0.3, "{t}");
+    let unseen = lima["unseen_token_share"].as_f64().unwrap();
+    assert!(unseen > 0.0 && unseen < 0.5, "{unseen}");
+    // seeded: a second run writes the same files
+    let first = std::fs::read(out_dir.join("compare.json")).unwrap();
+    assert!(compare(&["--skip-bad"]).status.success());
+    assert_eq!(std::fs::read(out_dir.join("compare.json")).unwrap(), first);
 }
 
 #[test]

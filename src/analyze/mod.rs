@@ -1,6 +1,8 @@
 //! The analysis pipeline: reader → [`Doc`] → metric accumulators, in
 //! parallel over chunks of items, merged exactly.
 
+use std::cell::{Cell, RefCell};
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -14,6 +16,7 @@ use crate::corpus::{self, CorpusSpec, Item, ReadOptions, ReadReport};
 use crate::doc::Doc;
 use crate::error::{Error, Location, Result};
 use crate::metrics::entropy::{Base, Norm};
+use crate::metrics::items::{ItemStats, ItemTable};
 use crate::metrics::{Accumulator, Context, Groups, Summary};
 use crate::syntax::tree::TreeStyle;
 use crate::syntax::{Pipeline, PipelineChoice};
@@ -111,6 +114,14 @@ fn add_doc(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) -> Result<()> {
     Ok(())
 }
 
+/// [`add_doc`], returning the document's own contribution.
+fn add_doc_item(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) -> Result<ItemStats> {
+    if let Some(p) = cx.pipeline {
+        p.annotate_with(doc, cx.groups.syntax)?;
+    }
+    Ok(acc.add_item(doc, cx))
+}
+
 /// Analyse documents already in memory (library use): tokenize, tag and
 /// parse when the context has a pipeline, and accumulate.
 pub fn accumulate<I: IntoParallelIterator<Item = String>>(
@@ -156,29 +167,79 @@ pub fn analyze_spec(
     settings: &Settings,
     quiet: bool,
 ) -> Result<CorpusResult> {
+    run_spec(spec, opts, settings, quiet, None)
+}
+
+/// [`analyze_spec`], also keeping every item's own contribution to the
+/// metrics (in corpus order) for recomputing them on resamples.
+pub fn analyze_spec_items(
+    spec: &CorpusSpec,
+    opts: &ReadOptions,
+    settings: &Settings,
+    quiet: bool,
+) -> Result<(CorpusResult, ItemTable)> {
+    let mut table = ItemTable::default();
+    let r = run_spec(spec, opts, settings, quiet, Some(&mut table))?;
+    Ok((r, table))
+}
+
+/// Chunks finished out of order, held until the chunks before them are in.
+struct ItemSink<'a> {
+    table: Option<&'a mut ItemTable>,
+    pending: BTreeMap<usize, Vec<ItemStats>>,
+    next: usize,
+}
+
+impl ItemSink<'_> {
+    fn take(&mut self, chunk: usize, items: Vec<ItemStats>) {
+        let Some(table) = self.table.as_deref_mut() else {
+            return;
+        };
+        self.pending.insert(chunk, items);
+        while let Some(items) = self.pending.remove(&self.next) {
+            items.into_iter().for_each(|it| table.push(it));
+            self.next += 1;
+        }
+    }
+}
+
+fn run_spec(
+    spec: &CorpusSpec,
+    opts: &ReadOptions,
+    settings: &Settings,
+    quiet: bool,
+    table: Option<&mut ItemTable>,
+) -> Result<CorpusResult> {
     let cx = settings.context()?;
     let counter = Arc::new(AtomicU64::new(0));
     let pb = progress_bar(corpus::total_bytes(spec), &spec.name, quiet);
-    // Chunks are analysed on the thread pool while the reader goes on; at most
-    // MAX_IN_FLIGHT chunks are held at once. Merging is exact and
-    // order-independent, so the result does not depend on scheduling.
     // Each chunk is one task on the thread pool, analysed item by item into
     // an accumulator taken from a shared free list and put back after, so
     // there are about as many accumulators as busy threads and they are
     // merged once, at the end (merging a corpus's types chunk by chunk would
     // cost more than filling them). At most MAX_IN_FLIGHT chunks are held
     // at once. Merging is exact and order-independent, so the result does
-    // not depend on scheduling.
+    // not depend on scheduling. With a table, each chunk's per-item
+    // statistics come back with its index and enter the table in corpus
+    // order.
+    let per_item = table.is_some();
+    let sink = RefCell::new(ItemSink {
+        table,
+        pending: BTreeMap::new(),
+        next: 0,
+    });
     let pool: Arc<std::sync::Mutex<Vec<Accumulator>>> = Arc::default();
     // the first failure inside a worker (a BERT tagger's), returned at the end
     let failed: Arc<std::sync::Mutex<Option<Error>>> = Arc::default();
-    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    let (tx, rx) = std::sync::mpsc::channel::<(usize, Vec<ItemStats>)>();
     let mut in_flight = 0usize;
     let mut items = 0u64;
+    let chunks = Cell::new(0usize);
     let mut chunk = TextChunk::default();
     let collect = |in_flight: &mut usize, limit: usize| {
         while *in_flight > limit {
-            rx.recv().expect("analysis workers signal once per chunk");
+            let (i, done) = rx.recv().expect("analysis workers signal once per chunk");
+            sink.borrow_mut().take(i, done);
             *in_flight -= 1;
             pb.set_position(counter.load(Ordering::Relaxed));
         }
@@ -187,6 +248,7 @@ pub fn analyze_spec(
         let work = std::mem::take(chunk);
         *items += work.ends.len() as u64;
         let (tx, pool, failed) = (tx.clone(), pool.clone(), failed.clone());
+        let index = chunks.replace(chunks.get() + 1);
         rayon::spawn(move || {
             let mut acc = pool
                 .lock()
@@ -194,9 +256,15 @@ pub fn analyze_spec(
                 .and_then(|mut p| p.pop())
                 .unwrap_or_default();
             let mut doc = Doc::default();
+            let mut stats = Vec::new();
             for text in work.texts() {
                 doc.reset_from(text);
-                if let Err(e) = add_doc(&mut acc, &mut doc, &cx) {
+                let added = if per_item {
+                    add_doc_item(&mut acc, &mut doc, &cx).map(|s| stats.push(s))
+                } else {
+                    add_doc(&mut acc, &mut doc, &cx)
+                };
+                if let Err(e) = added {
                     if let Ok(mut f) = failed.lock() {
                         f.get_or_insert(e);
                     }
@@ -206,7 +274,7 @@ pub fn analyze_spec(
             if let Ok(mut p) = pool.lock() {
                 p.push(acc);
             }
-            let _ = tx.send(());
+            let _ = tx.send((index, stats));
         });
         *in_flight += 1;
         collect(in_flight, MAX_IN_FLIGHT);

@@ -44,6 +44,9 @@ pub enum Norm {
     All,
 }
 
+/// A callback given the family index and the text of a family word.
+pub type FamilyWord<'a> = dyn FnMut(usize, &str) + 'a;
+
 /// Word counts per family and the token total.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Entropy {
@@ -56,8 +59,20 @@ pub struct Entropy {
 impl Entropy {
     /// Add the tagged tokens of a document.
     pub fn add(&mut self, doc: &Doc, pipe: &Pipeline) {
-        let Some(syn) = &doc.syntax else { return };
-        self.tokens += doc.tokens.len() as u64;
+        self.add_each(doc, pipe, None);
+    }
+
+    /// [`Entropy::add`], handing `each` (when given) the family and the
+    /// word of every family token; returns the tokens added to the total.
+    pub fn add_each(
+        &mut self,
+        doc: &Doc,
+        pipe: &Pipeline,
+        mut each: Option<&mut FamilyWord<'_>>,
+    ) -> u64 {
+        let Some(syn) = &doc.syntax else { return 0 };
+        let tokens = doc.tokens.len() as u64;
+        self.tokens += tokens;
         for (i, &t) in syn.tags.iter().enumerate() {
             if let Some(f) = family(pipe.xpos(t)) {
                 let w = doc.token_text(i);
@@ -67,8 +82,12 @@ impl Entropy {
                 } else {
                     *m.entry(w.to_lowercase()).or_default() += 1;
                 }
+                if let Some(e) = each.as_mut() {
+                    e(f, w);
+                }
             }
         }
+        tokens
     }
 
     /// Merge counts.
@@ -83,30 +102,38 @@ impl Entropy {
 
     /// Entropy of one family.
     pub fn entropy(&self, fam: usize, base: Base, norm: Norm) -> f64 {
-        let m = &self.counts[fam];
-        let fam_total: u64 = m.values().sum();
-        let total = match norm {
-            Norm::Family => fam_total,
-            Norm::All => self.tokens,
-        } as f64;
-        if total <= 0.0 {
-            return 0.0;
-        }
-        // sum in a fixed order so the result does not depend on hashing
-        let mut cs: Vec<u64> = m.values().copied().collect();
-        cs.sort_unstable();
-        let h: f64 = cs
-            .iter()
-            .map(|&c| {
-                let p = c as f64 / total;
-                -p * p.ln()
-            })
-            .sum();
-        // a single type gives -0.0; report 0
-        let h = if h <= 0.0 { 0.0 } else { h };
-        match base {
-            Base::E => h,
-            Base::Two => h / std::f64::consts::LN_2,
-        }
+        entropy_of(
+            self.counts[fam].values().copied().collect(),
+            self.tokens,
+            base,
+            norm,
+        )
+    }
+}
+
+/// Entropy of one family from its word counts (any order) and the count of
+/// all tokens (the denominator with [`Norm::All`]); 0 without tokens.
+pub fn entropy_of(mut counts: Vec<u64>, all_tokens: u64, base: Base, norm: Norm) -> f64 {
+    let total = match norm {
+        Norm::Family => counts.iter().sum(),
+        Norm::All => all_tokens,
+    } as f64;
+    if total <= 0.0 {
+        return 0.0;
+    }
+    // sum in a fixed order so the result does not depend on hashing
+    counts.sort_unstable();
+    let h: f64 = counts
+        .iter()
+        .map(|&c| {
+            let p = c as f64 / total;
+            -p * p.ln()
+        })
+        .sum();
+    // a single type gives -0.0; report 0
+    let h = if h <= 0.0 { 0.0 } else { h };
+    match base {
+        Base::E => h,
+        Base::Two => h / std::f64::consts::LN_2,
     }
 }

@@ -8,9 +8,12 @@
 //! Groups: [`readability`] (Flesch–Kincaid with textstat's conventions),
 //! [`types`] (word types), [`lengths`] (words per sentence), [`depth`]
 //! (dependency tree depth) and [`entropy`] (word-use entropy per POS family).
+//! [`items`] keeps each item's own contribution, for metrics recomputed on
+//! resamples by the same formulas.
 
 pub mod depth;
 pub mod entropy;
+pub mod items;
 pub mod lengths;
 pub mod readability;
 pub mod types;
@@ -128,23 +131,61 @@ pub struct Accumulator {
 impl Accumulator {
     /// Add one document (tagged and parsed when the context has a pipeline).
     pub fn add(&mut self, doc: &Doc, cx: &Context) {
+        self.add_inner(doc, cx, None);
+    }
+
+    /// [`Accumulator::add`], also returning the document's own contribution
+    /// to each group (zero for groups not computed), for resampling.
+    pub fn add_item(&mut self, doc: &Doc, cx: &Context) -> items::ItemStats {
+        let mut item = items::ItemStats::default();
+        self.add_inner(doc, cx, Some(&mut item));
+        item
+    }
+
+    fn add_inner(&mut self, doc: &Doc, cx: &Context, mut item: Option<&mut items::ItemStats>) {
         let groups = cx.groups;
         self.items += 1;
         if groups.readability {
-            self.readability.add(doc, cx.syllables);
+            match item.as_deref_mut() {
+                Some(it) => {
+                    it.readability.add(doc, cx.syllables);
+                    self.readability.merge(&it.readability);
+                }
+                None => self.readability.add(doc, cx.syllables),
+            }
         }
         if groups.types {
-            self.types.add(doc, cx.vocabulary);
+            match item.as_deref_mut() {
+                Some(it) => {
+                    let mut each = |k: u128| it.types.push(k);
+                    self.types.add_each(doc, cx.vocabulary, Some(&mut each));
+                }
+                None => self.types.add(doc, cx.vocabulary),
+            }
         }
         if groups.lengths {
             self.lengths.add(doc);
         }
         if let Some(p) = cx.pipeline {
             if groups.syntax {
-                self.depth.add(doc, p, cx.tree_style);
+                match item.as_deref_mut() {
+                    Some(it) => self
+                        .depth
+                        .add_each(doc, p, cx.tree_style, |d| it.depth.add(d)),
+                    None => self.depth.add(doc, p, cx.tree_style),
+                }
             }
             if groups.entropy {
-                self.entropy.add(doc, p);
+                match item {
+                    Some(it) => {
+                        let fams = &mut it.families;
+                        let mut each = |f: usize, w: &str| fams[f].push(types::lower_key(w));
+                        it.tokens = self.entropy.add_each(doc, p, Some(&mut each));
+                    }
+                    None => {
+                        self.entropy.add(doc, p);
+                    }
+                }
             }
         }
     }

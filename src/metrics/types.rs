@@ -31,8 +31,10 @@ fn key(s: &str) -> u128 {
     xxh3_128(s.as_bytes())
 }
 
-/// The key of a type's lowercased text (no allocation for short ASCII).
-fn lower_key(s: &str) -> u128 {
+/// The key of a type's lowercased text (no allocation for short ASCII):
+/// the key of `s.to_lowercase()`, so a lowercased word (a profile's
+/// vocabulary) has the key of every case variant it came from.
+pub fn lower_key(s: &str) -> u128 {
     let b = s.as_bytes();
     if !s.is_ascii() {
         return key(&s.to_lowercase());
@@ -54,15 +56,34 @@ impl Types {
     /// Add the non-punctuation tokens of a document; with `keep_words`,
     /// also collect the lowercased text of each new type.
     pub fn add(&mut self, doc: &Doc, keep_words: bool) {
+        self.add_each(doc, keep_words, None);
+    }
+
+    /// [`Types::add`], handing `each` (when given) the lowercased key of
+    /// every non-punctuation token, repeats included: the item's types and
+    /// their token counts.
+    pub fn add_each(
+        &mut self,
+        doc: &Doc,
+        keep_words: bool,
+        mut each: Option<&mut dyn FnMut(u128)>,
+    ) {
         for (i, t) in doc.tokens.iter().enumerate() {
             if t.is_punct() {
                 continue;
             }
             let s = doc.token_text(i);
-            if self.raw.insert(key(s)) {
-                self.lower.insert(lower_key(s));
-                if keep_words {
-                    self.words.insert(s.to_lowercase());
+            let new = self.raw.insert(key(s));
+            if new || each.is_some() {
+                let lower = lower_key(s);
+                if new {
+                    self.lower.insert(lower);
+                    if keep_words {
+                        self.words.insert(s.to_lowercase());
+                    }
+                }
+                if let Some(f) = each.as_mut() {
+                    f(lower);
                 }
             }
         }

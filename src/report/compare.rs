@@ -6,28 +6,32 @@
 //! distributions with its effect size, and the share of the new corpus's
 //! tokens unseen in each reference. A reference whose raw data is absent is
 //! read from its profile (point values, no interval).
+//!
+//! Each corpus is read and analysed by `analyze`'s pipeline
+//! ([`analyze_spec_items`]), which keeps only each item's compact
+//! statistics ([`ItemTable`]) beside the accumulators: the point values are
+//! `analyze`'s, and every resample's are computed by the same formulas.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use clap::Args;
 use rayon::prelude::*;
-use rustc_hash::FxHashMap;
+use rustc_hash::FxHashSet;
 use serde::Serialize;
 
-use crate::analyze::Settings;
-use crate::corpus::{self, CorpusSpec, Item, ReadOptions};
-use crate::doc::Doc;
+use crate::analyze::{analyze_spec_items, Settings};
+use crate::cli::ReadArgs;
+use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
-use crate::metrics::entropy::family;
-use crate::metrics::readability::Counts;
-use crate::metrics::{Accumulator, Context, Summary};
+use crate::metrics::items::ItemTable;
+use crate::metrics::types::lower_key;
+use crate::metrics::Summary;
 use crate::report::profile::Profile;
 use crate::report::registry::{default_path, Registry};
 use crate::report::stats::{bootstrap_ci, mann_whitney, MannWhitney};
 use crate::report::tables::Row;
-use crate::syntax::tree::tree_depth;
 
 /// `corplex compare`
 #[derive(Debug, Args)]
@@ -58,86 +62,29 @@ pub struct CompareArgs {
     /// POS tagger: `perceptron` (built in) or `bert:DIR`.
     #[arg(long, default_value = "perceptron", value_name = "T")]
     pub tagger: String,
+    /// Reader options for the new corpus (references are read as `report`
+    /// reads them).
+    #[command(flatten)]
+    pub read: ReadArgs,
 }
 
-/// Per-item contributions, so metrics can be recomputed on resamples.
-#[derive(Debug, Default)]
-struct Items {
-    sent: Vec<i64>,
-    words: Vec<u64>,
-    syl: Vec<u64>,
-    /// per item: (sentences, Σdepth, Σdepth²)
-    depth: Vec<(u64, u64, u64)>,
-    /// per item: lowercase token ids (punctuation excluded)
-    tokens: Vec<Vec<u32>>,
-    /// per item: (family, token id) of tagged family words
-    fam: Vec<Vec<(u8, u32)>>,
-    vocab: Vec<String>,
-    hist: BTreeMap<u32, u64>,
-}
-
-fn collect_items(spec: &CorpusSpec, cx: &Context) -> Result<(Items, Summary)> {
-    let mut texts = Vec::new();
-    corpus::read_spec(spec, &ReadOptions::default(), None, &mut |it: Item| {
-        texts.push(it.text.to_string());
-        Ok(())
-    })?;
-    if texts.is_empty() {
-        return Err(Error::Usage(format!("{}: no items", spec.name)));
+/// Read and analyse one corpus like `analyze` (same reader options,
+/// settings and pipeline), keeping each item's compact statistics.
+fn collect_items(
+    spec: &CorpusSpec,
+    opts: &ReadOptions,
+    settings: &Settings,
+) -> Result<(ItemTable, Summary)> {
+    let (r, table) = analyze_spec_items(spec, opts, settings, true)?;
+    if r.skipped > 0 {
+        eprintln!(
+            "corplex: {}: skipped {} malformed record(s); first at {}",
+            spec.name,
+            r.skipped,
+            r.skipped_at.first().map(String::as_str).unwrap_or("?")
+        );
     }
-    let pipe = cx
-        .pipeline
-        .ok_or_else(|| Error::Other("compare needs the syntax models".into()))?;
-    let docs: Vec<(Doc, Accumulator)> = texts
-        .into_par_iter()
-        .map(|t| {
-            let mut d = Doc::new(t);
-            pipe.annotate(&mut d)?;
-            let mut a = Accumulator::default();
-            a.add(&d, cx);
-            Ok((d, a))
-        })
-        .collect::<Result<_>>()?;
-    let mut total = Accumulator::default();
-    let mut ids: FxHashMap<String, u32> = FxHashMap::default();
-    let mut it = Items::default();
-    for (d, a) in docs {
-        let r: &Counts = &a.readability;
-        it.sent.push(r.pieces as i64 - r.short_pieces as i64);
-        it.words.push(r.words);
-        it.syl.push(r.syllables);
-        let syn = d.syntax.as_ref().expect("annotated");
-        let (mut n, mut s, mut s2) = (0, 0, 0);
-        for &(a0, b0) in &d.sents {
-            let heads = pipe.sentence_heads(&d, a0 as usize, b0 as usize, cx.tree_style);
-            let dep = tree_depth(&heads) as u64;
-            n += 1;
-            s += dep;
-            s2 += dep * dep;
-        }
-        it.depth.push((n, s, s2));
-        let mut toks = Vec::new();
-        let mut fam = Vec::new();
-        for (i, t) in d.tokens.iter().enumerate() {
-            let lower = d.token_text(i).to_lowercase();
-            let next = ids.len() as u32;
-            let id = *ids.entry(lower.clone()).or_insert_with(|| {
-                it.vocab.push(lower);
-                next
-            });
-            if !t.is_punct() {
-                toks.push(id);
-            }
-            if let Some(f) = family(pipe.xpos(syn.tags[i])) {
-                fam.push((f as u8, id));
-            }
-        }
-        it.tokens.push(toks);
-        it.fam.push(fam);
-        total.merge(a);
-    }
-    it.hist = total.depth.hist.clone();
-    Ok((it, total.summary(&spec.name, cx)))
+    Ok((table, r.summary))
 }
 
 const METRICS: [&str; 7] = [
@@ -150,86 +97,15 @@ const METRICS: [&str; 7] = [
     "entropy_ad",
 ];
 
-fn stat(it: &Items, metric: usize, c: &[u32], scratch: &mut Vec<u32>) -> f64 {
-    let w = |i: usize| c[i] as u64;
+/// Metric `metric` of [`METRICS`] on the multiset of items `w`, by the
+/// accumulators' formulas.
+fn stat(it: &ItemTable, st: &Settings, metric: usize, w: &[u32], scratch: &mut Vec<u64>) -> f64 {
     match metric {
-        0 => {
-            let s = (0..c.len())
-                .map(|i| it.sent[i] * c[i] as i64)
-                .sum::<i64>()
-                .max(1) as f64;
-            let wd: u64 = (0..c.len()).map(|i| it.words[i] * w(i)).sum();
-            let y: u64 = (0..c.len()).map(|i| it.syl[i] * w(i)).sum();
-            if wd == 0 {
-                0.0
-            } else {
-                0.39 * wd as f64 / s + 11.8 * y as f64 / wd as f64 - 15.59
-            }
-        }
-        1 | 2 => {
-            let (mut n, mut s, mut s2) = (0u64, 0u64, 0u64);
-            for (i, &(a, b, d)) in it.depth.iter().enumerate() {
-                n += a * w(i);
-                s += b * w(i);
-                s2 += d * w(i);
-            }
-            if n == 0 {
-                return 0.0;
-            }
-            let m = s as f64 / n as f64;
-            if metric == 1 {
-                m
-            } else {
-                s2 as f64 / n as f64 - m * m
-            }
-        }
-        3 => {
-            scratch.clear();
-            scratch.resize(it.vocab.len(), 0);
-            let mut k = 0;
-            for (i, toks) in it.tokens.iter().enumerate() {
-                if c[i] > 0 {
-                    for &t in toks {
-                        if scratch[t as usize] == 0 {
-                            scratch[t as usize] = 1;
-                            k += 1;
-                        }
-                    }
-                }
-            }
-            k as f64
-        }
-        _ => {
-            let f = (metric - 4) as u8;
-            scratch.clear();
-            scratch.resize(it.vocab.len(), 0);
-            let mut total = 0u64;
-            for (i, fam) in it.fam.iter().enumerate() {
-                for &(ff, t) in fam {
-                    if ff == f {
-                        scratch[t as usize] += c[i];
-                        total += w(i);
-                    }
-                }
-            }
-            if total == 0 {
-                return 0.0;
-            }
-            let mut cs: Vec<u32> = scratch.iter().copied().filter(|&x| x > 0).collect();
-            cs.sort_unstable();
-            let h: f64 = cs
-                .iter()
-                .map(|&x| {
-                    let p = x as f64 / total as f64;
-                    -p * p.ln()
-                })
-                .sum();
-            if h <= 0.0 {
-                0.0
-            } else {
-                h / std::f64::consts::LN_2
-            }
-        }
+        0 => it.kincaid(w),
+        1 => it.depth_mean_var(w).0,
+        2 => it.depth_mean_var(w).1,
+        3 => it.types(w, scratch) as f64,
+        _ => it.entropy(metric - 4, w, st.entropy_base, st.entropy_norm, scratch),
     }
 }
 
@@ -266,8 +142,16 @@ fn metric_values(s: &Summary) -> [Option<f64>; 7] {
     ]
 }
 
-fn with_ci(id: &str, label: &str, it: &Items, s: &Summary, b: usize, seed: u64) -> Compared {
-    let n = it.sent.len();
+fn with_ci(
+    id: &str,
+    label: &str,
+    it: &ItemTable,
+    s: &Summary,
+    settings: &Settings,
+    b: usize,
+    seed: u64,
+) -> Compared {
+    let n = it.len();
     let vals = metric_values(s);
     let metrics: BTreeMap<String, (f64, Option<(f64, f64)>)> = (0..METRICS.len())
         .into_par_iter()
@@ -277,7 +161,7 @@ fn with_ci(id: &str, label: &str, it: &Items, s: &Summary, b: usize, seed: u64) 
             // resampled statistic, which is biased low (resamples lose rare
             // types), so it can lie below the full-corpus value
             let ci = bootstrap_ci(n, b, seed.wrapping_add(m as u64), |c| {
-                stat(it, m, c, &mut scratch)
+                stat(it, settings, m, c, &mut scratch)
             });
             (
                 METRICS[m].to_string(),
@@ -310,7 +194,6 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         pipeline: args.tagger.parse()?,
         ..Settings::default()
     };
-    let cx = settings.context()?;
     let root = crate::bench::data_root(args.data.as_deref());
     let reg = Registry::load(&args.registry.clone().unwrap_or_else(default_path))?;
     let ids: Vec<String> = if args.against.is_empty() {
@@ -319,22 +202,21 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         args.against.clone()
     };
     let spec: CorpusSpec = args.spec.parse()?;
-    let (new_items, new_sum) = collect_items(&spec, &cx)?;
-    let mut new_counts: FxHashMap<u32, u64> = FxHashMap::default();
-    for toks in &new_items.tokens {
-        for &t in toks {
-            *new_counts.entry(t).or_default() += 1;
-        }
-    }
+    let opts = args.read.options()?;
+    let (new_items, new_sum) = collect_items(&spec, &opts, &settings)?;
+    let new_counts = new_items.type_counts();
     let new_total: u64 = new_counts.values().sum();
+    let new_hist = new_sum.depth_hist.clone().unwrap_or_default();
     let mut out = vec![with_ci(
         &spec.name,
         &spec.name,
         &new_items,
         &new_sum,
+        &settings,
         args.bootstrap as usize,
         args.seed,
     )];
+    drop(new_items);
     for id in &ids {
         let e = reg.get(id).ok_or_else(|| {
             Error::Usage(format!(
@@ -346,19 +228,23 @@ pub fn run(args: &CompareArgs) -> Result<()> {
                     .join(", ")
             ))
         })?;
-        let (mut c, hist, vocab): (Compared, BTreeMap<u32, u64>, Vec<String>) =
+        // references are read as `report` reads them, so their figures are
+        // the committed reports'; the read options are the new corpus's
+        let (mut c, hist, vocab): (Compared, BTreeMap<u32, u64>, FxHashSet<u128>) =
             if e.missing(&root).is_none() {
-                let (it, s) = collect_items(&e.resolve(&root)?, &cx)?;
-                let c = with_ci(&e.id, &e.label, &it, &s, args.bootstrap as usize, args.seed);
-                let vocab = it
-                    .tokens
-                    .iter()
-                    .flatten()
-                    .map(|&t| it.vocab[t as usize].clone())
-                    .collect::<std::collections::BTreeSet<_>>()
-                    .into_iter()
-                    .collect();
-                (c, it.hist, vocab)
+                let (it, s) =
+                    collect_items(&e.resolve(&root)?, &ReadOptions::default(), &settings)?;
+                let c = with_ci(
+                    &e.id,
+                    &e.label,
+                    &it,
+                    &s,
+                    &settings,
+                    args.bootstrap as usize,
+                    args.seed,
+                );
+                let hist = s.depth_hist.clone().unwrap_or_default();
+                (c, hist, it.type_keys())
             } else {
                 let path = args.profiles.join(format!("{}.json", e.id));
                 if !path.is_file() {
@@ -387,13 +273,13 @@ pub fn run(args: &CompareArgs) -> Result<()> {
                     unseen_token_share: None,
                     summary: Some(s),
                 };
-                (c, p.depth_hist.clone(), p.vocabulary.clone())
+                let vocab = p.vocabulary.iter().map(|w| lower_key(w)).collect();
+                (c, p.depth_hist.clone(), vocab)
             };
-        c.depth_test = Some(mann_whitney(&new_items.hist, &hist));
-        let vocab: std::collections::HashSet<&str> = vocab.iter().map(String::as_str).collect();
+        c.depth_test = Some(mann_whitney(&new_hist, &hist));
         let unseen: u64 = new_counts
             .iter()
-            .filter(|(t, _)| !vocab.contains(new_items.vocab[**t as usize].as_str()))
+            .filter(|(k, _)| !vocab.contains(*k))
             .map(|(_, n)| n)
             .sum();
         c.unseen_token_share = Some(if new_total == 0 {

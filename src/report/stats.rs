@@ -74,7 +74,9 @@ pub fn mann_whitney(a: &BTreeMap<u32, u64>, b: &BTreeMap<u32, u64>) -> MannWhitn
     let mu = n1 * n2 / 2.0;
     let sigma = (n1 * n2 / 12.0 * ((n + 1.0) - ties / (n * (n - 1.0)))).sqrt();
     let z = if sigma > 0.0 { (u - mu) / sigma } else { 0.0 };
-    let p = 2.0 * (1.0 - normal_cdf(z.abs()));
+    // 2·(1 − Φ(|z|)) as erfc, so a far tail keeps its magnitude instead of
+    // cancelling to 0
+    let p = erfc(z.abs() / std::f64::consts::SQRT_2);
     MannWhitney {
         u,
         z,
@@ -83,18 +85,31 @@ pub fn mann_whitney(a: &BTreeMap<u32, u64>, b: &BTreeMap<u32, u64>) -> MannWhitn
     }
 }
 
-/// Standard normal CDF (Abramowitz–Stegun 7.1.26 erf, |error| < 1.5e-7).
+/// Standard normal CDF, from [`erfc`].
 pub fn normal_cdf(x: f64) -> f64 {
-    let t = 1.0 / (1.0 + 0.3275911 * x.abs() / std::f64::consts::SQRT_2);
-    let y = 1.0
-        - (((((1.061405429 * t - 1.453152027) * t) + 1.421413741) * t - 0.284496736) * t
-            + 0.254829592)
-            * t
-            * (-(x * x) / 2.0).exp();
+    0.5 * erfc(-x / std::f64::consts::SQRT_2)
+}
+
+/// The complementary error function (Numerical Recipes' Chebyshev fit
+/// `erfcc`): relative error below 1.2e-7 everywhere, so tail probabilities
+/// are right to seven digits down to f64's smallest normal numbers (an
+/// absolute approximation of the CDF would give 0 beyond |z| ≈ 5.5).
+pub fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -1.26551223
+        + t * (1.00002368
+            + t * (0.37409196
+                + t * (0.09678418
+                    + t * (-0.18628806
+                        + t * (0.27886807
+                            + t * (-1.13520398
+                                + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    let r = t * (-z * z + poly).exp();
     if x >= 0.0 {
-        0.5 * (1.0 + y)
+        r
     } else {
-        0.5 * (1.0 - y)
+        2.0 - r
     }
 }
 
@@ -116,6 +131,33 @@ mod tests {
         assert_eq!(m.u, 4.5);
         assert!((m.p - 1.0).abs() < 1e-6);
         assert!((normal_cdf(1.959964) - 0.975).abs() < 1e-4);
+    }
+
+    #[test]
+    fn erfc_keeps_relative_precision_in_the_tail() {
+        // reference values (mpmath)
+        for (x, want) in [
+            (0.0, 1.0),
+            (0.5, 0.4795001221869535),
+            (1.0, 0.15729920705028513),
+            (3.0, 2.209049699858544e-05),
+            (5.0, 1.537_459_794_428_035e-12),
+            (10.0, 2.088487583762545e-45),
+            (-1.0, 1.8427007929497148),
+        ] {
+            let got = erfc(x);
+            assert!(
+                ((got - want) / want).abs() < 2e-7,
+                "erfc({x}) = {got}, want {want}"
+            );
+        }
+        assert!((normal_cdf(-3.0) - 0.0013498980316301).abs() < 1e-9);
+        // two samples far apart: p is tiny but a probability, not 0
+        let a: BTreeMap<u32, u64> = [(2, 30), (3, 40), (4, 30)].into();
+        let b: BTreeMap<u32, u64> = [(5, 30), (6, 40), (7, 30)].into();
+        let m = mann_whitney(&a, &b);
+        assert!(m.p > 0.0 && m.p < 1e-20, "{m:?}");
+        assert_eq!(m.effect_r, -1.0);
     }
 
     #[test]

@@ -12,7 +12,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use clap::Args;
 use serde::Serialize;
 
 use crate::analyze::{analyze_spec, Settings};
@@ -20,36 +19,29 @@ use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::metrics::Groups;
 
-/// `corplex bench`
-#[derive(Debug, Args)]
-pub struct BenchArgs {
+/// What `corplex bench` times, against which peer.
+#[derive(Debug, Clone)]
+pub struct BenchConfig {
     /// Corpora to time (default: LIMA and Language-Table sim under --data).
-    #[arg(value_name = "SPEC")]
     pub specs: Vec<String>,
     /// Data root for the default corpora (else $CORPLEX_DATA, else corpora/data).
-    #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
     /// Python with textstat installed (the peers' venv); without it, only corplex is timed.
-    #[arg(long, value_name = "PY")]
     pub python: Option<PathBuf>,
     /// The peers folder holding reference.py (its reader is reused so both tools see the same items).
-    #[arg(long, value_name = "DIR", default_value = "../shared/peers")]
     pub peers: PathBuf,
     /// Timed runs per tool; the best is kept.
-    #[arg(long, default_value_t = 3)]
     pub repeat: usize,
     /// The peer: `textstat` (whole-text FK; corplex runs readability, types,
     /// lengths) or `spacy` (en_core_web_sm via the peers' script; corplex
     /// runs every metric: tagging, parsing, depth, entropy).
-    #[arg(long, value_enum, default_value_t = Peer::Textstat)]
     pub peer: Peer,
     /// Write the results as JSON here.
-    #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
 }
 
 /// The tool corplex is timed against.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Peer {
     /// textstat's whole-text Flesch–Kincaid grade.
     Textstat,
@@ -58,6 +50,45 @@ pub enum Peer {
     /// PyTorch + transformers GPT-2: training tokens/s (tiny, small) and
     /// planning latency (small); `--python` must have torch + transformers.
     Torch,
+}
+
+impl Peer {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`Peer::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[
+        ("textstat", "textstat's whole-text Flesch–Kincaid grade"),
+        ("spacy", "spaCy's pipeline (`nlp.pipe`), best of 1 and 2 processes"),
+        ("torch", "PyTorch + transformers GPT-2: training tokens/s (tiny, small) and planning latency (small); `--python` must have torch + transformers"),
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Peer::Textstat => "textstat",
+            Peer::Spacy => "spacy",
+            Peer::Torch => "torch",
+        }
+    }
+}
+
+impl std::str::FromStr for Peer {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "textstat" => Ok(Peer::Textstat),
+            "spacy" => Ok(Peer::Spacy),
+            "torch" => Ok(Peer::Torch),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown peer `{other}` (known: textstat, spacy, torch)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Peer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// One corpus's timings.
@@ -161,7 +192,7 @@ fn spacy_peer(py: &Path, peers: &Path, name: &str, spec: &str) -> Result<(f64, f
 }
 
 /// Run the benchmark and print a table.
-pub fn run(args: &BenchArgs) -> Result<()> {
+pub fn run(args: &BenchConfig) -> Result<()> {
     if args.peer == Peer::Torch {
         crate::lm::bench::run(args.python.as_deref(), args.out.as_deref(), args.repeat)?;
         return Ok(());

@@ -4,6 +4,7 @@
 fn main() {
     use clap::Parser;
     tune_allocator();
+    #[cfg(feature = "planning")]
     if std::env::var_os("CORPLEX_KEEP_DENORMALS").is_none() {
         corplex::lm::flush_denormals();
     }
@@ -44,11 +45,7 @@ fn tune_allocator() {
 /// client or server closing its socket is an error they handle, never a
 /// kill.
 fn quiet_on_closed_pipe(command: &corplex::cli::Command) {
-    use corplex::cli::Command as C;
-    let network = matches!(
-        command,
-        C::Serve(_) | C::ServeBench(_) | C::Generate { .. } | C::Bench(_)
-    );
+    let network = command.uses_network();
     #[cfg(unix)]
     if !network {
         // SAFETY: restores a signal's default action before any other

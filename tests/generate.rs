@@ -3,6 +3,7 @@
 //! the request, with scripted faults: malformed lists, invented objects,
 //! missing ACTION, 429 with Retry-After, 500s, a stalled response, a
 //! truncated body, and SIGKILL-and-resume runs. No test contacts the network.
+#![cfg(feature = "planning")]
 
 mod common;
 

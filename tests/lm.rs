@@ -1,5 +1,6 @@
 //! GPT-2 parity with Hugging Face transformers (fixtures made once by
 //! `tests/fixtures/lm/make_fixtures.py`), training, resume and planning.
+#![cfg(feature = "planning")]
 
 mod common;
 

@@ -1,6 +1,7 @@
 //! `serve`: the OpenAI-compatible endpoint's mechanics (schema, limits,
 //! batching, the queue bound, graceful shutdown) over a scripted generator,
 //! and the binary with the world's reference planner.
+#![cfg(feature = "planning")]
 
 mod common;
 

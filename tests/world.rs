@@ -1,6 +1,7 @@
 //! `world generate` and `evaluate` through the binary: byte-identical
 //! seeded output, a split with unseen (phrasing, combination) pairs, the
 //! COST readers, and scoring of good, illegal, malformed and missing plans.
+#![cfg(feature = "planning")]
 
 mod common;
 

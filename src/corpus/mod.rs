@@ -85,7 +85,7 @@ impl FromStr for Format {
 }
 
 /// Which turns of a LIMA conversation are items.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Role {
     /// The user's turns (instructions, prompts).
     User,
@@ -96,8 +96,47 @@ pub enum Role {
     All,
 }
 
+impl Role {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`Role::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[
+        ("user", "The user's turns (instructions, prompts)"),
+        ("assistant", "The assistant's turns (responses)"),
+        ("all", "Every turn"),
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::User => "user",
+            Role::Assistant => "assistant",
+            Role::All => "all",
+        }
+    }
+}
+
+impl std::str::FromStr for Role {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "user" => Ok(Role::User),
+            "assistant" => Ok(Role::Assistant),
+            "all" => Ok(Role::All),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown LIMA role `{other}` (known: user, assistant, all)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// How COST steps are read.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum StepsText {
     /// Strip `Step N.` and the `(ACTION: … | TARGET: …)` suffix.
     #[default]
@@ -106,14 +145,89 @@ pub enum StepsText {
     Full,
 }
 
+impl StepsText {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`StepsText::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[
+        (
+            "plain",
+            "Strip `Step N.` and the `(ACTION: … | TARGET: …)` suffix",
+        ),
+        ("full", "Keep each step as written"),
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            StepsText::Plain => "plain",
+            StepsText::Full => "full",
+        }
+    }
+}
+
+impl std::str::FromStr for StepsText {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "plain" => Ok(StepsText::Plain),
+            "full" => Ok(StepsText::Full),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown steps text `{other}` (known: plain, full)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for StepsText {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// What one item of an RLDS episode is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Per {
     /// One item per episode (its instruction).
     #[default]
     Episode,
     /// One item per step.
     Step,
+}
+
+impl Per {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`Per::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[
+        ("episode", "One item per episode (its instruction)"),
+        ("step", "One item per step"),
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Per::Episode => "episode",
+            Per::Step => "step",
+        }
+    }
+}
+
+impl std::str::FromStr for Per {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "episode" => Ok(Per::Episode),
+            "step" => Ok(Per::Step),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown RLDS item `{other}` (known: episode, step)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Per {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Options shared by all readers.

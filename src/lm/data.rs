@@ -10,15 +10,52 @@ use crate::error::{Error, Result};
 use crate::lm::tokenizer::Bpe;
 
 /// Which tokens the loss is taken on.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LossOn {
     /// Every token, as in the study.
     All,
     /// Only the step lines and `<|eos|>` (the prompt is masked).
     Steps,
+}
+
+impl LossOn {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`LossOn::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[
+        ("all", "Every token, as in the study"),
+        (
+            "steps",
+            "Only the step lines and `<|eos|>` (the prompt is masked)",
+        ),
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            LossOn::All => "all",
+            LossOn::Steps => "steps",
+        }
+    }
+}
+
+impl std::str::FromStr for LossOn {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "all" => Ok(LossOn::All),
+            "steps" => Ok(LossOn::Steps),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown loss `{other}` (known: all, steps)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for LossOn {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// One tokenized example.

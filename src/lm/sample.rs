@@ -224,13 +224,13 @@ pub struct Planner {
     /// folder has one): what grounded decoding knows to be an object.
     pub universe: Vec<String>,
     /// A domain's affordances for grounded decoding, made per prompt table
-    /// (the tabletop world's: [`crate::world::load_planner`]).
+    /// (the tabletop world's: `world::load_planner`).
     pub affordances: Option<AffordanceFn>,
     /// A domain's canonical order of a prompt's objects list: a prompt in
     /// the standard format ([`crate::cost::prompt_text`]) is rewritten with
     /// its objects in this order before it is encoded, so a model trained on
     /// canonically ordered tables sees every table that way (the tabletop
-    /// world's: [`crate::world::canonical_table`]).
+    /// world's: `world::canonical_table`).
     pub table_order: Option<TableOrderFn>,
     words: std::sync::OnceLock<TokenWords>,
 }

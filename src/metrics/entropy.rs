@@ -3,7 +3,6 @@
 //! word; p(w) = count(w) / tokens of the family (`--entropy-norm family`)
 //! or / all tokens (`all`); log base 2 (default) or e.
 
-use clap::ValueEnum;
 use rustc_hash::FxHashMap;
 
 use crate::doc::Doc;
@@ -23,25 +22,92 @@ pub fn family(xpos: &str) -> Option<usize> {
 }
 
 /// Logarithm base.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Base {
     /// Bits.
     #[default]
-    #[value(name = "2")]
     Two,
     /// Nats.
-    #[value(name = "e")]
     E,
 }
 
+impl Base {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`Base::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[("2", "Bits"), ("e", "Nats")];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Base::Two => "2",
+            Base::E => "e",
+        }
+    }
+}
+
+impl std::str::FromStr for Base {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "2" => Ok(Base::Two),
+            "e" => Ok(Base::E),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown entropy base `{other}` (known: 2, e)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Base {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// What p(w) is normalized by.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Norm {
     /// Tokens of the family.
     #[default]
     Family,
     /// All tokens, punctuation included.
     All,
+}
+
+impl Norm {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`Norm::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[
+        ("family", "Tokens of the family"),
+        ("all", "All tokens, punctuation included"),
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Norm::Family => "family",
+            Norm::All => "all",
+        }
+    }
+}
+
+impl std::str::FromStr for Norm {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "family" => Ok(Norm::Family),
+            "all" => Ok(Norm::All),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown entropy normalization `{other}` (known: family, all)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Norm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Word counts per family and the token total.

@@ -15,7 +15,6 @@ pub mod tables;
 
 use std::path::{Path, PathBuf};
 
-use clap::Args;
 use indicatif::ProgressBar;
 use serde::Serialize;
 
@@ -28,23 +27,18 @@ use profile::Profile;
 use registry::{Entry, Registry};
 use tables::{Missing, Row};
 
-/// `corplex report`
-#[derive(Debug, Args)]
-pub struct ReportArgs {
+/// Where `corplex report` reads and writes, and with which tagger.
+#[derive(Debug, Clone)]
+pub struct ReportConfig {
     /// Data root (else $CORPLEX_DATA, else corpora/data).
-    #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
     /// Output folder.
-    #[arg(long, default_value = "reports", value_name = "DIR")]
     pub out: PathBuf,
     /// Registry file.
-    #[arg(long, value_name = "FILE")]
     pub registry: Option<PathBuf>,
     /// POS tagger: `perceptron` (built in) or `bert:DIR`.
-    #[arg(long, default_value = "perceptron", value_name = "T")]
     pub tagger: String,
     /// No progress bar.
-    #[arg(long, short)]
     pub quiet: bool,
 }
 
@@ -239,7 +233,7 @@ pub fn write_plots(out: &Path, rows: &[Row]) -> Result<()> {
 }
 
 /// Run `corplex report`.
-pub fn run(args: &ReportArgs) -> Result<()> {
+pub fn run(args: &ReportConfig) -> Result<()> {
     let pipeline: crate::syntax::PipelineChoice = args.tagger.parse()?;
     let root = crate::bench::data_root(args.data.as_deref());
     let reg = Registry::load(&args.registry.clone().unwrap_or_else(registry::default_path))?;

@@ -1,10 +1,10 @@
-//! `corplex syntax train|eval|parse`.
+//! `corplex syntax train|eval|parse|clusters`: training, scoring and
+//! running the tagger and parser (the flags are in `cli::syntax`).
 
 use std::io::{BufRead, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -16,46 +16,27 @@ use crate::syntax::clusters::{self, Clusters};
 use crate::syntax::conllu::{self, Sentence};
 use crate::syntax::{models_dir, save, Parser, Pipeline, Tagger};
 
-/// `corplex syntax ...`
-#[derive(Debug, Subcommand)]
-pub enum SyntaxCmd {
-    /// Train the tagger or the parser on CoNLL-U.
-    Train(TrainArgs),
-    /// Tag and parse gold-tokenized CoNLL-U and score it.
-    Eval(EvalArgs),
-    /// Tag and parse text (a corpus spec, or lines on stdin) into CoNLL-U.
-    Parse(ParseArgs),
-    /// Induce word classes from raw text for the tagger's cluster features.
-    Clusters(ClustersArgs),
-}
-
-/// `corplex syntax clusters`
-#[derive(Debug, Args)]
-pub struct ClustersArgs {
+/// What `corplex syntax clusters` induces word classes from, and how many.
+#[derive(Debug, Clone)]
+pub struct ClustersConfig {
     /// Corpora (`[NAME=]PATH[#FIELD]`), tokenized and sentence-split by corplex.
     pub specs: Vec<String>,
     /// CoNLL-U files whose word forms are used as they are (repeatable).
-    #[arg(long)]
     pub conllu: Vec<PathBuf>,
     /// Output TSV (`word, coarse, fine`).
-    #[arg(long)]
     pub out: PathBuf,
     /// Coarse class count.
-    #[arg(long, default_value_t = 64)]
     pub coarse: usize,
     /// Fine class count.
-    #[arg(long, default_value_t = 256)]
     pub fine: usize,
     /// Words seen fewer times get no class.
-    #[arg(long, default_value_t = 3)]
     pub min_count: u32,
     /// Most passes of the exchange algorithm per clustering.
-    #[arg(long, default_value_t = 15)]
     pub iterations: usize,
 }
 
 /// Which model to train.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Which {
     /// The POS tagger.
     Tagger,
@@ -63,79 +44,95 @@ pub enum Which {
     Parser,
 }
 
-/// `corplex syntax train`
-#[derive(Debug, Args)]
-pub struct TrainArgs {
+impl Which {
+    /// The command-line names, each with its description, in declaration
+    /// order (what [`Which::name`] gives and [`str::parse`] takes).
+    pub const NAMES: &'static [(&'static str, &'static str)] = &[
+        ("tagger", "The POS tagger"),
+        ("parser", "The dependency parser"),
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Which::Tagger => "tagger",
+            Which::Parser => "parser",
+        }
+    }
+}
+
+impl std::str::FromStr for Which {
+    type Err = crate::error::Error;
+    fn from_str(s: &str) -> crate::error::Result<Self> {
+        match s {
+            "tagger" => Ok(Which::Tagger),
+            "parser" => Ok(Which::Parser),
+            other => Err(crate::error::Error::Usage(format!(
+                "unknown model `{other}` (known: tagger, parser)"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Which {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What `corplex syntax train` trains, on which data, with which settings.
+#[derive(Debug, Clone)]
+pub struct TrainConfig {
     /// tagger or parser.
-    #[arg(value_enum)]
     pub which: Which,
     /// Training CoNLL-U.
-    #[arg(long)]
     pub train: PathBuf,
     /// Development CoNLL-U (scored after every epoch; the best epoch is kept).
-    #[arg(long)]
     pub dev: PathBuf,
     /// Output model file.
-    #[arg(long)]
     pub out: PathBuf,
     /// Epochs.
-    #[arg(long, default_value_t = 12)]
     pub epochs: usize,
     /// Shuffling seed.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Parser only: the tagger whose predicted tags the parser trains on
     /// (jackknifed over `--folds` folds of the training set).
-    #[arg(long)]
     pub tagger: Option<PathBuf>,
     /// Parser only: folds for jackknifed training tags (0 = gold tags).
-    #[arg(long, default_value_t = 5)]
     pub folds: usize,
     /// Tagger epochs for each jackknife fold.
-    #[arg(long, default_value_t = 8)]
     pub fold_epochs: usize,
     /// Drop averaged weights smaller than this (model size).
-    #[arg(long, default_value_t = 0.01)]
     pub prune: f32,
     /// Word classes (`syntax clusters`) for the cluster features; the model
     /// stores them. Parser: also used by the jackknife taggers.
-    #[arg(long, value_name = "TSV")]
     pub clusters: Option<PathBuf>,
     /// Parser only: give the parser cluster features too (by default only
     /// the jackknife taggers use `--clusters`; with classes induced from
     /// EWT alone they cost 0.08 dev UAS).
-    #[arg(long)]
     pub parser_clusters: bool,
 }
 
-/// `corplex syntax eval`
-#[derive(Debug, Args)]
-pub struct EvalArgs {
+/// What `corplex syntax eval` scores, with which models.
+#[derive(Debug, Clone)]
+pub struct EvalConfig {
     /// Gold CoNLL-U (its tokens are used; tags and trees are predicted).
-    #[arg(long)]
     pub conllu: PathBuf,
     /// Models folder (default: $CORPLEX_MODELS, else the crate's models/).
-    #[arg(long)]
     pub models: Option<PathBuf>,
-    /// Print JSON.
-    #[arg(long)]
-    pub json: bool,
     /// Also write the predictions as CoNLL-U: the gold file with UPOS,
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
-    #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
 }
 
-/// `corplex syntax parse`
-#[derive(Debug, Args)]
-pub struct ParseArgs {
+/// What `corplex syntax parse` reads and where it writes.
+#[derive(Debug, Clone)]
+pub struct ParseConfig {
     /// Corpora (`[NAME=]PATH[#FIELD]`); without any, lines are read from stdin.
     pub specs: Vec<String>,
     /// Output file (default stdout).
-    #[arg(long)]
     pub out: Option<PathBuf>,
     /// Models folder.
-    #[arg(long)]
     pub models: Option<PathBuf>,
 }
 
@@ -200,7 +197,9 @@ fn jackknife_tags(
     tags
 }
 
-fn train(args: &TrainArgs) -> Result<()> {
+/// Train the tagger or the parser and save the best epoch
+/// (`corplex syntax train`).
+pub fn train(args: &TrainConfig) -> Result<()> {
     let train = conllu::read_file(&args.train)?;
     let dev = conllu::read_file(&args.dev)?;
     eprintln!(
@@ -477,7 +476,9 @@ fn read_texts(specs: &[String]) -> Result<Vec<String>> {
     Ok(texts)
 }
 
-fn parse(args: &ParseArgs) -> Result<()> {
+/// Tag and parse text into CoNLL-U, to `out` or stdout
+/// (`corplex syntax parse`).
+pub fn parse(args: &ParseConfig) -> Result<()> {
     let (pipe, _) = load_pipeline(args.models.as_deref())?;
     let mut texts: Vec<String> = Vec::new();
     if args.specs.is_empty() {
@@ -515,38 +516,24 @@ fn parse(args: &ParseArgs) -> Result<()> {
     }
 }
 
-/// Run a `syntax` subcommand.
-pub fn run(cmd: &SyntaxCmd) -> Result<()> {
-    match cmd {
-        SyntaxCmd::Train(a) => train(a),
-        SyntaxCmd::Eval(a) => {
-            let (pipe, load_s) = load_pipeline(a.models.as_deref())?;
-            let sents = conllu::read_file(&a.conllu)?;
-            let (mut s, parsed) = evaluate_with(&pipe, &sents);
-            s.load_seconds = load_s;
-            if let Some(out) = &a.out {
-                let mut bytes = Vec::new();
-                conllu::write(&mut bytes, &predicted(&pipe, &sents, &parsed))
-                    .map_err(|e| Error::Other(format!("{}: {e}", out.display())))?;
-                crate::io::write_atomic(out, &bytes)?;
-            }
-            if a.json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&s).expect("serializable")
-                );
-            } else {
-                println!("UPOS {:.2}  XPOS {:.2}  UAS {:.2}  LAS {:.2}  tokens {}  tokens/s {:.0}  (models loaded in {:.0} ms)", s.upos, s.xpos, s.uas, s.las, s.tokens, s.tokens_per_sec, s.load_seconds * 1000.0);
-                println!("depth (mean nodes per sentence): gold ud {:.3}  parsed ud {:.3}  gold spacy-style {:.3}  parsed spacy-style {:.3}", s.depth_gold_ud, s.depth_parsed_ud, s.depth_gold_spacy, s.depth_parsed_spacy);
-            }
-            Ok(())
-        }
-        SyntaxCmd::Parse(a) => parse(a),
-        SyntaxCmd::Clusters(a) => induce_clusters(a),
+/// Tag and parse gold-tokenized CoNLL-U and score it; with `out`, also
+/// write the predictions (`corplex syntax eval`).
+pub fn eval(a: &EvalConfig) -> Result<EvalScores> {
+    let (pipe, load_s) = load_pipeline(a.models.as_deref())?;
+    let sents = conllu::read_file(&a.conllu)?;
+    let (mut s, parsed) = evaluate_with(&pipe, &sents);
+    s.load_seconds = load_s;
+    if let Some(out) = &a.out {
+        let mut bytes = Vec::new();
+        conllu::write(&mut bytes, &predicted(&pipe, &sents, &parsed))
+            .map_err(|e| Error::Other(format!("{}: {e}", out.display())))?;
+        crate::io::write_atomic(out, &bytes)?;
     }
+    Ok(s)
 }
 
-fn induce_clusters(args: &ClustersArgs) -> Result<()> {
+/// Induce word classes and write them as TSV (`corplex syntax clusters`).
+pub fn induce_clusters(args: &ClustersConfig) -> Result<()> {
     use crate::syntax::tagger::norm;
     let t0 = Instant::now();
     let mut sents: Vec<Vec<String>> = Vec::new();

@@ -14,7 +14,6 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use clap::Args;
 use serde::Serialize;
 use serde_json::{json, Value};
 
@@ -505,42 +504,30 @@ pub fn csv_field(s: &str) -> String {
     }
 }
 
-/// `corplex evaluate`
-#[derive(Debug, Args)]
-pub struct EvaluateArgs {
+/// What `corplex evaluate` scores (plans from a file or a model) and
+/// where the results go.
+#[derive(Debug, Clone)]
+pub struct EvaluateConfig {
     /// The COST dataset (e.g. `data/world/test.json`).
-    #[arg(long, value_name = "FILE")]
     pub dataset: PathBuf,
     /// A trained planner: its outputs on every record's prompt are scored.
-    #[arg(
-        long,
-        value_name = "DIR",
-        conflicts_with = "plans",
-        required_unless_present = "plans"
-    )]
     pub model: Option<PathBuf>,
     /// Plans from any source: one `{"index": i, "output": "<raw plan text>"}` line per record (0-based).
-    #[arg(long, value_name = "PLANS.jsonl")]
     pub plans: Option<PathBuf>,
     /// Print the summary as JSON.
-    #[arg(long)]
     pub json: bool,
     /// Write summary.json, results.jsonl, families.csv and failures.csv here.
-    #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Most new tokens per plan (`--model`).
-    #[arg(long, default_value_t = 384)]
     pub max_new_tokens: usize,
     /// Prompts per generator call (`--model`).
-    #[arg(long, default_value_t = 16)]
     pub batch_size: usize,
     /// Grounded decoding (`--model`): plans may name only objects on the table.
-    #[arg(long)]
     pub grounded: bool,
 }
 
 /// Run `corplex evaluate`.
-pub fn run(a: &EvaluateArgs) -> Result<()> {
+pub fn run(a: &EvaluateConfig) -> Result<()> {
     let ds = Dataset::read(&a.dataset)?;
     let outputs = match (&a.plans, &a.model) {
         (Some(p), _) => read_plans(p, ds.records.len())?,

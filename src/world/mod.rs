@@ -19,10 +19,6 @@ pub mod phrasing;
 pub mod state;
 pub mod task;
 
-use std::path::PathBuf;
-
-use clap::{Args, Subcommand};
-
 use crate::cost::Step;
 use crate::error::Result;
 use crate::lm::{FinishReason, Generation, Generator, Sampling};
@@ -138,66 +134,6 @@ impl Generator for OracleGenerator {
 
     fn context_len(&self) -> usize {
         4096
-    }
-}
-
-/// `corplex world ...`
-#[derive(Debug, Subcommand)]
-pub enum WorldCmd {
-    /// Generate the tabletop COST dataset (train.json, test.json, split.json) with plans proven by execution.
-    Generate(GenerateArgs),
-}
-
-/// `corplex world generate`
-#[derive(Debug, Args)]
-pub struct GenerateArgs {
-    /// Items in all (train plus test).
-    #[arg(long, default_value_t = 5000)]
-    pub n: usize,
-    /// Seed: the same seed gives byte-identical files.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Share of the items in the test split.
-    #[arg(long, default_value_t = 0.1)]
-    pub test_fraction: f64,
-    /// Also write `dev.json`: this many held-out items (unseen phrasings or
-    /// combinations, like the test's, but disjoint from it) for tuning.
-    /// The test split does not change.
-    #[arg(long, default_value_t = 0)]
-    pub dev: usize,
-    /// Weight a family in the training split, `FAMILY=W` (repeatable; 1 where
-    /// not given): a family's training share is proportional to its weight.
-    /// The test and dev splits keep the uniform mix and do not change.
-    #[arg(long = "train-weight", value_name = "FAMILY=W", value_parser = generate::parse_weight)]
-    pub train_weights: Vec<(Family, f64)>,
-    /// Output folder.
-    #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
-}
-
-/// Run `corplex world ...`.
-pub fn run(cmd: &WorldCmd) -> Result<()> {
-    match cmd {
-        WorldCmd::Generate(a) => {
-            let t = std::time::Instant::now();
-            let opts = generate::Options {
-                dev: a.dev,
-                train_weights: a.train_weights.iter().copied().collect(),
-                ..generate::Options::new(a.n, a.seed, a.test_fraction)
-            };
-            let g = generate::generate(&opts)?;
-            generate::write(&g, &a.out)?;
-            eprintln!(
-                "corplex: wrote {} train, {} test and {} dev items ({} families) to {} in {:.2}s",
-                g.train.records.len(),
-                g.test.records.len(),
-                g.dev.records.len(),
-                Family::ALL.len(),
-                a.out.display(),
-                t.elapsed().as_secs_f64()
-            );
-            Ok(())
-        }
     }
 }
 

@@ -1,0 +1,165 @@
+//! `corplex analyze`, the reader flags shared by commands that read
+//! corpora, and `corplex syllables`.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+
+use super::{choice, set_threads};
+use crate::analyze::{analyze_spec, output, CorpusResult, Settings};
+use crate::corpus::{CorpusSpec, Format, Per, ReadOptions, Role, StepsText};
+use crate::error::Result;
+use crate::metrics::entropy::{Base, Norm};
+use crate::metrics::Groups;
+use crate::syntax::tree::TreeStyle;
+
+/// `corplex syllables ...`
+#[derive(Debug, Subcommand)]
+pub enum SyllablesCmd {
+    /// Derive `models/cmudict_syllables.tsv` from `cmudict.dict`.
+    Build {
+        /// The CMU dictionary (`cmudict.dict`).
+        #[arg(long)]
+        cmudict: PathBuf,
+        /// Where to write the table.
+        #[arg(long, default_value = "models/cmudict_syllables.tsv")]
+        out: PathBuf,
+    },
+}
+
+/// Reader options shared by commands that read corpora.
+#[derive(Debug, Clone, Args)]
+pub struct ReadArgs {
+    /// Format of every file, instead of detection by extension.
+    #[arg(long, value_name = "F")]
+    pub format: Option<String>,
+    /// LIMA turns to read.
+    #[arg(long, value_parser = choice::<Role>(Role::NAMES), default_value_t = Role::All)]
+    pub role: Role,
+    /// COST steps: `plain` strips `Step N.` and `(ACTION: … | TARGET: …)`.
+    #[arg(long, value_parser = choice::<StepsText>(StepsText::NAMES), default_value_t = StepsText::Plain)]
+    pub steps_text: StepsText,
+    /// Skip malformed records (reported with their location) instead of stopping.
+    #[arg(long)]
+    pub skip_bad: bool,
+    /// Longest line or record accepted, in bytes.
+    #[arg(long, default_value_t = 16 << 20, value_name = "N")]
+    pub max_record_bytes: usize,
+    /// TFRecord (RLDS) episodes: one item per `episode` or per `step`.
+    #[arg(long, value_parser = choice::<Per>(Per::NAMES), default_value_t = Per::Episode)]
+    pub per: Per,
+}
+
+impl ReadArgs {
+    /// The reader options these flags give.
+    pub fn options(&self) -> Result<ReadOptions> {
+        Ok(ReadOptions {
+            format: self
+                .format
+                .as_deref()
+                .map(str::parse::<Format>)
+                .transpose()?,
+            role: self.role,
+            steps_text: self.steps_text,
+            skip_bad: self.skip_bad,
+            max_record_bytes: self.max_record_bytes,
+            per: self.per,
+        })
+    }
+}
+
+/// `corplex analyze`
+#[derive(Debug, Args)]
+pub struct AnalyzeArgs {
+    /// Corpora: `[NAME=]PATH[,PATH...][#FIELD]`.
+    #[arg(required = true, value_name = "SPEC")]
+    pub specs: Vec<String>,
+    /// Write metrics.csv, metrics.json and metrics.md into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Metric groups: readability, types, lengths, syntax, entropy (comma list; default all).
+    #[arg(long, default_value = "all", value_name = "LIST")]
+    pub metrics: String,
+    /// Tree style for depth: `spacy` (function heads, comparable with published tables) or `ud`.
+    #[arg(long, value_parser = choice::<TreeStyle>(TreeStyle::NAMES), default_value_t = TreeStyle::Spacy)]
+    pub tree_style: TreeStyle,
+    /// Entropy log base.
+    #[arg(long, value_parser = choice::<Base>(Base::NAMES), default_value_t = Base::Two)]
+    pub entropy_base: Base,
+    /// Entropy normalization: by the family's tokens or by all tokens.
+    #[arg(long, value_parser = choice::<Norm>(Norm::NAMES), default_value_t = Norm::Family)]
+    pub entropy_norm: Norm,
+    /// Print the JSON to stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// POS tagger: `perceptron` (built in) or `bert:DIR` (a local Hugging
+    /// Face BERT token-classification folder with PTB tag labels).
+    #[arg(long, default_value = "perceptron", value_name = "T")]
+    pub tagger: String,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Reader options.
+    #[command(flatten)]
+    pub read: ReadArgs,
+}
+
+impl AnalyzeArgs {
+    /// The analysis settings these flags give.
+    pub fn settings(&self) -> Result<Settings> {
+        Ok(Settings {
+            groups: self.metrics.parse::<Groups>()?,
+            tree_style: self.tree_style,
+            entropy_base: self.entropy_base,
+            entropy_norm: self.entropy_norm,
+            vocabulary: false,
+            pipeline: self.tagger.parse()?,
+        })
+    }
+}
+
+/// Analyze the corpora of `analyze` and return the per-corpus results.
+pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
+    let settings = args.settings()?;
+    let opts = args.read.options()?;
+    let specs: Vec<CorpusSpec> = args
+        .specs
+        .iter()
+        .map(|s| s.parse())
+        .collect::<Result<_>>()?;
+    specs
+        .iter()
+        .map(|s| analyze_spec(s, &opts, &settings, args.quiet))
+        .collect()
+}
+
+/// Run `corplex analyze`: the table (or JSON) on stdout, the files in `--out`.
+pub fn run(args: &AnalyzeArgs) -> Result<()> {
+    set_threads(args.threads);
+    let results = analyze(args)?;
+    if let Some(dir) = &args.out {
+        output::write_all(dir, &results)?;
+    }
+    if args.json {
+        print!("{}", output::json(&results));
+    } else {
+        println!("{}", output::table(&results));
+    }
+    Ok(())
+}
+
+/// Run `corplex syllables …`.
+pub fn run_syllables(cmd: &SyllablesCmd) -> Result<()> {
+    match cmd {
+        SyllablesCmd::Build { cmudict, out } => {
+            let table = crate::text::syllables::build_table(cmudict)?;
+            let n = table.lines().filter(|l| !l.starts_with('#')).count();
+            crate::io::write_atomic(out, table.as_bytes())?;
+            eprintln!("corplex: wrote {n} headwords to {}", out.display());
+            Ok(())
+        }
+    }
+}

@@ -4,13 +4,13 @@
 //!
 //! - `mod.rs`: [`Cli`], [`Command`], the dispatch [`run`], [`set_threads`]
 //!   and [`choice`] (a library enum's names as possible values);
-//! - [`analyze`]: `analyze`, the reader flags, `syllables`;
-//! - [`syntax`]: `syntax train|eval|parse|clusters`;
-//! - [`report`]: `report` (and `compare`);
-//! - [`bench`]: `bench`;
-//! - [`lm`]: `train`, `plan` (feature `planning`);
-//! - [`generate`]: `generate objects|commands|steps|all|bench` (`planning`);
-//! - [`world`]: `world generate`, `evaluate` (`planning`).
+//! - [`analyze`] for `analyze`, the reader flags and `syllables`;
+//! - [`syntax`] for `syntax train|eval|parse|clusters`;
+//! - [`report`] for `report` (and `compare`);
+//! - [`bench`] for `bench`;
+//! - `lm` for `train` and `plan` (feature `planning`);
+//! - `generate` for `generate objects|commands|steps|all|bench` (`planning`);
+//! - `world` for `world generate` and `evaluate` (`planning`).
 //!
 //! `serve` and `serve-bench` take their flags from the server's module.
 

@@ -78,7 +78,7 @@ fn config() -> ServeConfig {
     ServeConfig {
         addr: "127.0.0.1:0".into(),
         model_name: "scripted".into(),
-        max_connections: 16,
+        max_requests: 16,
         max_batch: 16,
         batch_wait: Duration::from_millis(20),
         max_queue: 64,
@@ -452,33 +452,68 @@ fn binary_serves_the_oracle_and_stops_on_sigterm() {
 }
 
 #[test]
-fn connections_past_the_limit_get_503() {
-    let g = Scripted::new(true);
+fn requests_past_the_limit_get_503() {
+    // tiny_http keeps its connections to itself: the limit is on completion
+    // requests being handled, not on connections.
+    let g = Scripted::new(false);
     let cfg = ServeConfig {
-        max_connections: 1,
+        max_requests: 1,
         ..config()
     };
-    let server = Server::start(g, cfg).unwrap();
-    // A keep-alive connection holds the only slot...
-    let mut a = Client::new(server.addr());
-    let body = json!({"prompt": "a"}).to_string();
-    assert_eq!(
-        a.request("POST", "/v1/completions", body.as_bytes())
-            .unwrap()
-            .0,
-        200
-    );
-    // ...so a second connection is turned away, and the first still works.
-    let (s, b) = Client::new(server.addr())
-        .request("GET", "/health", b"")
+    let server = Arc::new(Server::start(g.clone(), cfg).unwrap());
+    // A request in the generator holds the only slot...
+    let first = {
+        let s = Arc::clone(&server);
+        std::thread::spawn(move || post(&s, "/v1/completions", &json!({"prompt": "a"})))
+    };
+    wait_for("the first call", || g.entered.load(Ordering::SeqCst) == 1);
+    // ...so a second one is turned away, while /health still answers.
+    let (s, v) = post(&server, "/v1/chat/completions", &json!({"messages": [
+        {"role": "user", "content": "b"}]}));
+    assert_eq!(s, 503, "{v}");
+    assert_eq!(v["error"]["type"], "overloaded");
+    let h = health(&server);
+    assert_eq!((h["open_requests"].as_u64(), h["rejected"].as_u64()), (Some(1), Some(1)));
+    g.release();
+    let (s, v) = first.join().unwrap();
+    assert_eq!((s, v["choices"][0]["text"].as_str()), (200, Some("gen:a")));
+    // The slot is free again, on a kept-alive connection too.
+    let mut c = Client::new(server.addr());
+    for _ in 0..2 {
+        let (s, _) = c
+            .request("POST", "/v1/completions", json!({"prompt": "c"}).to_string().as_bytes())
+            .unwrap();
+        assert_eq!(s, 200);
+    }
+    assert_eq!(health(&server)["open_requests"], 0);
+    Arc::try_unwrap(server).ok().unwrap().shutdown();
+}
+
+#[test]
+fn a_huge_claimed_body_neither_crashes_nor_blocks_the_server() {
+    use std::io::{Read, Write};
+    let g = Scripted::new(true);
+    let server = Server::start(g, config()).unwrap();
+    // A terabyte claimed, a few bytes sent: the server must not try to
+    // allocate or read what is claimed.
+    let mut s = std::net::TcpStream::connect(server.addr()).unwrap();
+    s.write_all(b"POST /v1/completions HTTP/1.1\r\nHost: x\r\nContent-Length: 1000000000000\r\n\r\n{\"prompt\"")
         .unwrap();
-    assert_eq!(s, 503, "{}", String::from_utf8_lossy(&b));
-    assert_eq!(
-        a.request("POST", "/v1/completions", body.as_bytes())
-            .unwrap()
-            .0,
-        200
-    );
-    drop(a);
+    s.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+    let mut buf = [0u8; 256];
+    assert!(s.read(&mut buf).is_err(), "answered a 1 TB body");
+    // A claimed body over the limit but small enough to read away: 413.
+    let mut s2 = std::net::TcpStream::connect(server.addr()).unwrap();
+    let body = vec![b' '; 5000];
+    s2.write_all(b"POST /v1/completions HTTP/1.1\r\nHost: x\r\nContent-Length: 5000\r\n\r\n")
+        .unwrap();
+    s2.write_all(&body).unwrap();
+    s2.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let n = s2.read(&mut buf).unwrap();
+    assert!(buf[..n].starts_with(b"HTTP/1.1 413"), "{}", String::from_utf8_lossy(&buf[..n]));
+    // The server goes on.
+    let h = health(&server);
+    assert_eq!(h["status"], "ok");
+    assert_eq!(h["rejected"], 2);
     server.shutdown();
 }

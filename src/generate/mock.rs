@@ -1,11 +1,12 @@
-//! A local chat-completions server for tests and the throughput bench:
-//! HTTP/1.1 with keep-alive, a thread per connection, answers chosen by a
-//! handler from the request body. Besides normal answers it can send any
-//! status (with `Retry-After`), stall without answering, or cut a body
-//! short and close the connection.
+//! A local chat-completions server for tests and the throughput bench, on
+//! `tiny_http`: HTTP/1.1 with keep-alive, each request answered on a thread
+//! of its own by a handler that sees the request body. Besides normal
+//! answers it can send any status (with `Retry-After`), stall without
+//! answering, or cut a body short. (`tiny_http` keeps the connection open
+//! after a stall or a cut body: the client's timeout ends the exchange.)
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
+use std::io::Write;
+use std::net::{SocketAddr, TcpListener};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -31,9 +32,11 @@ pub enum Reply {
         /// Body.
         body: String,
     },
-    /// Wait, then close the connection without answering.
+    /// Wait, then give the request up without answering (the connection
+    /// stays open: the client's timeout ends the exchange).
     Stall(Duration),
-    /// Send the headers of this completion and half its body, then close.
+    /// Send the headers of this completion and half its body, then nothing
+    /// more (the client's timeout ends the exchange).
     Truncated(String),
 }
 
@@ -100,36 +103,39 @@ pub fn completion_json(request: &Value, content: &str, finish: &str, n: usize) -
     })
 }
 
-fn reason(code: u16) -> &'static str {
-    match code {
-        200 => "OK",
-        400 => "Bad Request",
-        401 => "Unauthorized",
-        404 => "Not Found",
-        429 => "Too Many Requests",
-        500 => "Internal Server Error",
-        502 => "Bad Gateway",
-        503 => "Service Unavailable",
-        _ => "Status",
-    }
+/// Let accepted sockets inherit `TCP_NODELAY` (Linux copies it from the
+/// listening socket), so that a response written in two pieces is not held
+/// back for the client's delayed ACK.
+#[cfg(unix)]
+fn set_nodelay(listener: &TcpListener) {
+    use std::os::fd::AsRawFd;
+    let one: libc::c_int = 1;
+    // SAFETY: the descriptor is the listener's, open for the whole call; the
+    // option value points to a live c_int whose size is the one passed.
+    let _ = unsafe {
+        libc::setsockopt(
+            listener.as_raw_fd(),
+            libc::IPPROTO_TCP,
+            libc::TCP_NODELAY,
+            (&one as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
 }
 
-fn write_response(
-    s: &mut TcpStream,
-    code: u16,
-    extra: &str,
-    body: &[u8],
-    send: usize,
-) -> std::io::Result<()> {
-    let head = format!(
-        "HTTP/1.1 {code} {}\r\ncontent-type: application/json\r\ncontent-length: {}\r\n{extra}\r\n",
-        reason(code),
-        body.len()
-    );
-    let mut buf = head.into_bytes();
-    buf.extend_from_slice(&body[..send.min(body.len())]);
-    s.write_all(&buf)?;
-    s.flush()
+#[cfg(not(unix))]
+fn set_nodelay(_: &TcpListener) {}
+
+fn header(k: &str, v: &str) -> Option<tiny_http::Header> {
+    tiny_http::Header::from_bytes(k.as_bytes(), v.as_bytes()).ok()
+}
+
+fn respond(rq: tiny_http::Request, code: u16, extra: Option<tiny_http::Header>, body: Vec<u8>) {
+    let mut resp = tiny_http::Response::from_data(body).with_status_code(code);
+    for h in header("content-type", "application/json").into_iter().chain(extra) {
+        resp.add_header(h);
+    }
+    let _ = rq.respond(resp);
 }
 
 struct Shared {
@@ -139,114 +145,54 @@ struct Shared {
     auth: Arc<Mutex<Option<String>>>,
 }
 
-fn serve(stream: TcpStream, sh: Shared) {
-    let Shared {
-        handler,
-        received,
-        answered,
-        auth,
-    } = sh;
-    let _ = stream.set_nodelay(true);
-    let Ok(mut out) = stream.try_clone() else {
+fn serve(mut rq: tiny_http::Request, sh: &Shared) {
+    if let Some(h) = rq
+        .headers()
+        .iter()
+        .find(|h| h.field.equiv("authorization"))
+    {
+        *sh.auth.lock().unwrap_or_else(|p| p.into_inner()) = Some(h.value.as_str().to_string());
+    }
+    let mut body = Vec::new();
+    if rq.as_reader().read_to_end(&mut body).is_err() {
         return;
-    };
-    let mut r = BufReader::new(stream);
-    loop {
-        let mut line = String::new();
-        match r.read_line(&mut line) {
-            Ok(0) | Err(_) => return,
-            Ok(_) => {}
+    }
+    let n = sh.received.fetch_add(1, Ordering::SeqCst);
+    let req: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+    match (sh.handler)(&req, n) {
+        Reply::Chat { content, finish } => {
+            let b = serde_json::to_vec(&completion_json(&req, &content, &finish, n)).expect("JSON");
+            respond(rq, 200, None, b);
         }
-        if line.trim().is_empty() {
-            continue;
+        Reply::Status {
+            code,
+            retry_after,
+            body,
+        } => {
+            let extra = retry_after.and_then(|v| header("retry-after", &v));
+            respond(rq, code, extra, body.into_bytes());
         }
-        let mut len = 0usize;
-        let mut chunked = false;
-        let mut close = false;
-        loop {
-            let mut h = String::new();
-            if r.read_line(&mut h).unwrap_or(0) == 0 {
-                return;
-            }
-            let h = h.trim_end();
-            if h.is_empty() {
-                break;
-            }
-            if let Some((k, v)) = h.split_once(':') {
-                let k = k.trim().to_ascii_lowercase();
-                let v = v.trim();
-                match k.as_str() {
-                    "content-length" => len = v.parse().unwrap_or(0),
-                    "transfer-encoding" => chunked = v.eq_ignore_ascii_case("chunked"),
-                    "connection" => close = v.eq_ignore_ascii_case("close"),
-                    "authorization" => {
-                        *auth.lock().unwrap_or_else(|p| p.into_inner()) = Some(v.to_string())
-                    }
-                    _ => {}
-                }
-            }
-        }
-        let mut body = Vec::new();
-        if chunked {
-            loop {
-                let mut sz = String::new();
-                if r.read_line(&mut sz).unwrap_or(0) == 0 {
-                    return;
-                }
-                let n = usize::from_str_radix(sz.trim().split(';').next().unwrap_or("0"), 16)
-                    .unwrap_or(0);
-                let mut chunk = vec![0; n + 2];
-                if r.read_exact(&mut chunk).is_err() {
-                    return;
-                }
-                if n == 0 {
-                    break;
-                }
-                body.extend_from_slice(&chunk[..n]);
-            }
-        } else {
-            body.resize(len, 0);
-            if r.read_exact(&mut body).is_err() {
-                return;
-            }
-        }
-        let n = received.fetch_add(1, Ordering::SeqCst);
-        let req: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
-        let res = match handler(&req, n) {
-            Reply::Chat { content, finish } => {
-                let b =
-                    serde_json::to_vec(&completion_json(&req, &content, &finish, n)).expect("JSON");
-                write_response(&mut out, 200, "", &b, b.len())
-            }
-            Reply::Status {
-                code,
-                retry_after,
-                body,
-            } => {
-                let extra = retry_after
-                    .map(|v| format!("retry-after: {v}\r\n"))
-                    .unwrap_or_default();
-                write_response(&mut out, code, &extra, body.as_bytes(), body.len())
-            }
-            Reply::Stall(d) => {
-                std::thread::sleep(d);
-                let _ = out.shutdown(Shutdown::Both);
-                return;
-            }
-            Reply::Truncated(content) => {
-                let b =
-                    serde_json::to_vec(&completion_json(&req, &content, "stop", n)).expect("JSON");
-                let _ = write_response(&mut out, 200, "", &b, b.len() / 2);
-                let _ = out.shutdown(Shutdown::Both);
-                answered.fetch_add(1, Ordering::SeqCst);
-                return;
-            }
-        };
-        answered.fetch_add(1, Ordering::SeqCst);
-        if res.is_err() || close {
+        Reply::Stall(d) => {
+            // Taking the writer answers nothing (dropping the request would
+            // answer 500).
+            let w = rq.into_writer();
+            std::thread::sleep(d);
+            drop(w);
             return;
         }
+        Reply::Truncated(content) => {
+            let b = serde_json::to_vec(&completion_json(&req, &content, "stop", n)).expect("JSON");
+            let mut out = format!(
+                "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: {}\r\n\r\n",
+                b.len()
+            )
+            .into_bytes();
+            out.extend_from_slice(&b[..b.len() / 2]);
+            let mut w = rq.into_writer();
+            let _ = w.write_all(&out).and_then(|()| w.flush());
+        }
     }
+    sh.answered.fetch_add(1, Ordering::SeqCst);
 }
 
 impl MockServer {
@@ -258,30 +204,29 @@ impl MockServer {
     {
         let listener = TcpListener::bind("127.0.0.1:0")?;
         let addr = listener.local_addr()?;
+        set_nodelay(&listener);
+        let http = tiny_http::Server::from_listener(listener, None).map_err(std::io::Error::other)?;
         let stop = Arc::new(AtomicBool::new(false));
         let received = Arc::new(AtomicUsize::new(0));
         let answered = Arc::new(AtomicUsize::new(0));
         let auth = Arc::new(Mutex::new(None));
-        let handler: Arc<Handler> = Arc::new(handler);
-        let (st, rc, an, au) = (
-            stop.clone(),
-            received.clone(),
-            answered.clone(),
-            auth.clone(),
-        );
+        let sh = Arc::new(Shared {
+            handler: Arc::new(handler),
+            received: received.clone(),
+            answered: answered.clone(),
+            auth: auth.clone(),
+        });
+        let st = stop.clone();
         std::thread::spawn(move || {
-            for conn in listener.incoming() {
-                if st.load(Ordering::SeqCst) {
-                    break;
+            while !st.load(Ordering::SeqCst) {
+                match http.recv_timeout(Duration::from_millis(20)) {
+                    Ok(Some(rq)) => {
+                        let sh = Arc::clone(&sh);
+                        std::thread::spawn(move || serve(rq, &sh));
+                    }
+                    Ok(None) => {}
+                    Err(_) => break,
                 }
-                let Ok(conn) = conn else { continue };
-                let sh = Shared {
-                    handler: handler.clone(),
-                    received: rc.clone(),
-                    answered: an.clone(),
-                    auth: au.clone(),
-                };
-                std::thread::spawn(move || serve(conn, sh));
             }
         });
         Ok(MockServer {
@@ -317,6 +262,5 @@ impl MockServer {
 impl Drop for MockServer {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::SeqCst);
-        let _ = TcpStream::connect(self.addr);
     }
 }

@@ -468,12 +468,19 @@ fn requests_past_the_limit_get_503() {
     };
     wait_for("the first call", || g.entered.load(Ordering::SeqCst) == 1);
     // ...so a second one is turned away, while /health still answers.
-    let (s, v) = post(&server, "/v1/chat/completions", &json!({"messages": [
-        {"role": "user", "content": "b"}]}));
+    let (s, v) = post(
+        &server,
+        "/v1/chat/completions",
+        &json!({"messages": [
+        {"role": "user", "content": "b"}]}),
+    );
     assert_eq!(s, 503, "{v}");
     assert_eq!(v["error"]["type"], "overloaded");
     let h = health(&server);
-    assert_eq!((h["open_requests"].as_u64(), h["rejected"].as_u64()), (Some(1), Some(1)));
+    assert_eq!(
+        (h["open_requests"].as_u64(), h["rejected"].as_u64()),
+        (Some(1), Some(1))
+    );
     g.release();
     let (s, v) = first.join().unwrap();
     assert_eq!((s, v["choices"][0]["text"].as_str()), (200, Some("gen:a")));
@@ -481,7 +488,11 @@ fn requests_past_the_limit_get_503() {
     let mut c = Client::new(server.addr());
     for _ in 0..2 {
         let (s, _) = c
-            .request("POST", "/v1/completions", json!({"prompt": "c"}).to_string().as_bytes())
+            .request(
+                "POST",
+                "/v1/completions",
+                json!({"prompt": "c"}).to_string().as_bytes(),
+            )
             .unwrap();
         assert_eq!(s, 200);
     }
@@ -499,7 +510,8 @@ fn a_huge_claimed_body_neither_crashes_nor_blocks_the_server() {
     let mut s = std::net::TcpStream::connect(server.addr()).unwrap();
     s.write_all(b"POST /v1/completions HTTP/1.1\r\nHost: x\r\nContent-Length: 1000000000000\r\n\r\n{\"prompt\"")
         .unwrap();
-    s.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+    s.set_read_timeout(Some(Duration::from_millis(300)))
+        .unwrap();
     let mut buf = [0u8; 256];
     assert!(s.read(&mut buf).is_err(), "answered a 1 TB body");
     // A claimed body over the limit but small enough to read away: 413.
@@ -510,7 +522,11 @@ fn a_huge_claimed_body_neither_crashes_nor_blocks_the_server() {
     s2.write_all(&body).unwrap();
     s2.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
     let n = s2.read(&mut buf).unwrap();
-    assert!(buf[..n].starts_with(b"HTTP/1.1 413"), "{}", String::from_utf8_lossy(&buf[..n]));
+    assert!(
+        buf[..n].starts_with(b"HTTP/1.1 413"),
+        "{}",
+        String::from_utf8_lossy(&buf[..n])
+    );
     // The server goes on.
     let h = health(&server);
     assert_eq!(h["status"], "ok");

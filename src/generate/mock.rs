@@ -6,7 +6,7 @@
 //! after a stall or a cut body: the client's timeout ends the exchange.)
 
 use std::io::Write;
-use std::net::{SocketAddr, TcpListener};
+use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -132,7 +132,10 @@ fn header(k: &str, v: &str) -> Option<tiny_http::Header> {
 
 fn respond(rq: tiny_http::Request, code: u16, extra: Option<tiny_http::Header>, body: Vec<u8>) {
     let mut resp = tiny_http::Response::from_data(body).with_status_code(code);
-    for h in header("content-type", "application/json").into_iter().chain(extra) {
+    for h in header("content-type", "application/json")
+        .into_iter()
+        .chain(extra)
+    {
         resp.add_header(h);
     }
     let _ = rq.respond(resp);
@@ -146,11 +149,7 @@ struct Shared {
 }
 
 fn serve(mut rq: tiny_http::Request, sh: &Shared) {
-    if let Some(h) = rq
-        .headers()
-        .iter()
-        .find(|h| h.field.equiv("authorization"))
-    {
+    if let Some(h) = rq.headers().iter().find(|h| h.field.equiv("authorization")) {
         *sh.auth.lock().unwrap_or_else(|p| p.into_inner()) = Some(h.value.as_str().to_string());
     }
     let mut body = Vec::new();
@@ -205,7 +204,8 @@ impl MockServer {
         let listener = TcpListener::bind("127.0.0.1:0")?;
         let addr = listener.local_addr()?;
         set_nodelay(&listener);
-        let http = tiny_http::Server::from_listener(listener, None).map_err(std::io::Error::other)?;
+        let http =
+            tiny_http::Server::from_listener(listener, None).map_err(std::io::Error::other)?;
         let stop = Arc::new(AtomicBool::new(false));
         let received = Arc::new(AtomicUsize::new(0));
         let answered = Arc::new(AtomicUsize::new(0));
@@ -218,8 +218,18 @@ impl MockServer {
         });
         let st = stop.clone();
         std::thread::spawn(move || {
+            let tick = Duration::from_millis(20);
+            let mut kicked = std::time::Instant::now();
             while !st.load(Ordering::SeqCst) {
-                match http.recv_timeout(Duration::from_millis(20)) {
+                // tiny_http's thread pool can leave a new connection queued
+                // while its threads serve kept-alive ones; a connection
+                // opened and closed makes it take the queued one (see
+                // `serve`'s dispatcher).
+                if kicked.elapsed() >= tick {
+                    let _ = TcpStream::connect_timeout(&addr, tick);
+                    kicked = std::time::Instant::now();
+                }
+                match http.recv_timeout(tick) {
                     Ok(Some(rq)) => {
                         let sh = Arc::clone(&sh);
                         std::thread::spawn(move || serve(rq, &sh));

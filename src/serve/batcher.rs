@@ -132,9 +132,9 @@ pub(super) fn submit(
             kind: "overloaded",
             param: None,
             message: match e {
-                TrySendError::Full(_) => format!(
-                    "the queue is full ({max_queue} requests waiting); retry later"
-                ),
+                TrySendError::Full(_) => {
+                    format!("the queue is full ({max_queue} requests waiting); retry later")
+                }
                 TrySendError::Disconnected(_) => "the server is shutting down".into(),
             },
         });

@@ -154,9 +154,7 @@ pub fn load(
                         }
                     }
                 }
-                lat.lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .extend(mine);
+                lat.lock().unwrap_or_else(|p| p.into_inner()).extend(mine);
             });
         }
     });

@@ -10,9 +10,8 @@
 //! - [`bench`] for `bench`;
 //! - `lm` for `train` and `plan` (feature `planning`);
 //! - `generate` for `generate objects|commands|steps|all|bench` (`planning`);
-//! - `world` for `world generate` and `evaluate` (`planning`).
-//!
-//! `serve` and `serve-bench` take their flags from the server's module.
+//! - `world` for `world generate` and `evaluate` (`planning`);
+//! - `serve` for `serve` and `serve-bench` (`planning`).
 
 pub mod analyze;
 pub mod bench;
@@ -21,6 +20,8 @@ pub mod generate;
 #[cfg(feature = "planning")]
 pub mod lm;
 pub mod report;
+#[cfg(feature = "planning")]
+pub mod serve;
 pub mod syntax;
 #[cfg(feature = "planning")]
 pub mod world;
@@ -92,10 +93,10 @@ pub enum Command {
     Evaluate(world::EvaluateArgs),
     /// Serve a planner over an OpenAI-compatible HTTP API (/v1/completions, /v1/chat/completions, /health).
     #[cfg(feature = "planning")]
-    Serve(crate::serve::ServeArgs),
+    Serve(serve::ServeArgs),
     /// Load-test a running `serve`: requests/s and p50/p90/p99 latency from concurrent keep-alive clients.
     #[cfg(feature = "planning")]
-    ServeBench(crate::serve::ServeBenchArgs),
+    ServeBench(serve::ServeBenchArgs),
 }
 
 impl Command {
@@ -160,8 +161,8 @@ pub fn run(cli: Cli) -> Result<()> {
         #[cfg(feature = "planning")]
         Command::Evaluate(args) => world::run_evaluate(args),
         #[cfg(feature = "planning")]
-        Command::Serve(args) => crate::serve::run(&args),
+        Command::Serve(args) => serve::run(&args),
         #[cfg(feature = "planning")]
-        Command::ServeBench(args) => crate::serve::run_bench(&args),
+        Command::ServeBench(args) => serve::run_bench(&args),
     }
 }

@@ -15,13 +15,11 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use clap::Args;
 use rayon::prelude::*;
 use rustc_hash::FxHashSet;
 use serde::Serialize;
 
 use crate::analyze::{analyze_spec_items, Settings};
-use crate::cli::ReadArgs;
 use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
@@ -33,39 +31,30 @@ use crate::report::registry::{default_path, Registry};
 use crate::report::stats::{bootstrap_ci, mann_whitney, MannWhitney};
 use crate::report::tables::Row;
 
-/// `corplex compare`
-#[derive(Debug, Args)]
-pub struct CompareArgs {
+/// What `corplex compare` compares, and how.
+#[derive(Debug, Clone)]
+pub struct CompareConfig {
     /// The new corpus: `[NAME=]PATH[,PATH...][#FIELD]`.
     pub spec: String,
-    /// Reference ids (comma list; default: every registered corpus).
-    #[arg(long, value_delimiter = ',')]
+    /// Reference ids (default: every registered corpus).
     pub against: Vec<String>,
     /// Data root of the references (else $CORPLEX_DATA, else corpora/data).
-    #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
     /// Profiles used when a reference's raw data is absent.
-    #[arg(long, default_value = "reports/profiles", value_name = "DIR")]
     pub profiles: PathBuf,
     /// Output folder (CSV, JSON, plots).
-    #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Bootstrap resamples.
-    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Bootstrap resamples (at least 1).
     pub bootstrap: u64,
     /// Bootstrap seed.
-    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Registry file.
-    #[arg(long, value_name = "FILE")]
     pub registry: Option<PathBuf>,
-    /// POS tagger: `perceptron` (built in) or `bert:DIR`.
-    #[arg(long, default_value = "perceptron", value_name = "T")]
-    pub tagger: String,
+    /// The syntax pipeline.
+    pub pipeline: crate::syntax::PipelineChoice,
     /// Reader options for the new corpus (references are read as `report`
     /// reads them).
-    #[command(flatten)]
-    pub read: ReadArgs,
+    pub read: ReadOptions,
 }
 
 /// Read and analyse one corpus like `analyze` (same reader options,
@@ -189,9 +178,9 @@ fn fmt_cell(metric: &str, v: f64, ci: Option<(f64, f64)>) -> String {
 }
 
 /// Run `corplex compare`.
-pub fn run(args: &CompareArgs) -> Result<()> {
+pub fn run(args: &CompareConfig) -> Result<()> {
     let settings = Settings {
-        pipeline: args.tagger.parse()?,
+        pipeline: args.pipeline.clone(),
         ..Settings::default()
     };
     let root = crate::bench::data_root(args.data.as_deref());
@@ -202,7 +191,7 @@ pub fn run(args: &CompareArgs) -> Result<()> {
         args.against.clone()
     };
     let spec: CorpusSpec = args.spec.parse()?;
-    let opts = args.read.options()?;
+    let opts = args.read.clone();
     let (new_items, new_sum) = collect_items(&spec, &opts, &settings)?;
     let new_counts = new_items.type_counts();
     let new_total: u64 = new_counts.values().sum();

@@ -17,15 +17,14 @@
 //!   (per distinct sampling setting).
 //! - `bench`: the load generator ([`load`], [`LoadReport`]) and its
 //!   [`Client`] (a `ureq` agent).
-//! - `args`: the command lines, [`run`] and [`run_bench`].
+//!
+//! The command lines (`ServeArgs`, `ServeBenchArgs`) are in `crate::cli`.
 
-mod args;
 mod batcher;
 mod bench;
 mod http;
 mod openai;
 
-pub use args::{run, run_bench, ServeArgs, ServeBenchArgs};
 pub use batcher::Stats;
 pub use bench::{load, resolve_url, Client, LoadReport};
 pub use http::{ServeConfig, Server};

@@ -8,7 +8,7 @@ use std::time::Duration;
 use clap::Args;
 use serde_json::json;
 
-use super::{load, resolve_url, ServeConfig, Server};
+use crate::serve::{load, resolve_url, ServeConfig, Server};
 use crate::cost::prompt_text;
 use crate::error::{Error, Result};
 use crate::lm::Generator;

@@ -45,3 +45,30 @@ pub fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
     s.push('\n');
     write_atomic(path, s.as_bytes())
 }
+
+/// Read a whole text file; invalid UTF-8 is an input error naming the
+/// line and the byte of the line (a missing file is an I/O error).
+pub fn read_utf8(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    String::from_utf8(bytes).map_err(|e| {
+        let bytes = e.as_bytes();
+        let bad = e.utf8_error().valid_up_to();
+        let line = bytes[..bad].iter().filter(|&&b| b == b'\n').count() as u64 + 1;
+        let col = bad
+            - bytes[..bad]
+                .iter()
+                .rposition(|&b| b == b'\n')
+                .map_or(0, |i| i + 1);
+        Error::input(
+            crate::error::Location::file(path).at_line(line),
+            format!("invalid UTF-8 at byte {} of the line", col + 1),
+        )
+    })
+}
+
+/// The 1-based line of byte offset `at` of `text` (clamped to its end; an
+/// offset inside a character is fine).
+pub fn line_at(text: &str, at: usize) -> u64 {
+    let b = text.as_bytes();
+    b[..at.min(b.len())].iter().filter(|&&c| c == b'\n').count() as u64 + 1
+}

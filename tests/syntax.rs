@@ -138,15 +138,39 @@ fn rt1_is_within_the_known_gap() {
 
 #[test]
 fn long_items_parse_in_linear_time_and_conllu_bom_is_read() {
-    // 200k tokens in one item: quadratic child bookkeeping would take seconds
+    // Tag and parse one item of n tokens and one of 8n, in process: linear
+    // work takes about 8 times as long, quadratic child bookkeeping 64
+    // times. The best of a few runs of each, interleaved, keeps the load of
+    // the machine out of the ratio; the bound (24) leaves a factor 3 of
+    // noise and is still far below quadratic.
+    let pipe = corplex::syntax::Pipeline::global().unwrap();
+    let time = |n: usize| {
+        let mut doc = corplex::doc::Doc::new("x1 ".repeat(n));
+        assert_eq!(doc.sents.len(), 1, "one sentence of {n} tokens");
+        assert_eq!(doc.tokens.len(), n);
+        let t = std::time::Instant::now();
+        pipe.annotate(&mut doc);
+        let secs = t.elapsed().as_secs_f64();
+        let syn = doc.syntax.as_ref().unwrap();
+        assert_eq!(syn.heads.len(), n);
+        secs
+    };
+    let (small, large) = (25_000, 200_000);
+    time(small); // warm up
+    let (mut ts, mut tl) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..3 {
+        ts = ts.min(time(small));
+        tl = tl.min(time(large));
+    }
+    let ratio = tl / ts;
+    eprintln!("{small} tokens: {ts:.4}s, {large}: {tl:.4}s, ratio {ratio:.1} (linear 8, quadratic 64)");
+    assert!(ratio < 24.0, "8x longer item took {ratio:.1}x as long: not linear");
+    // and through the binary: a 200k-token item is one item
     let d = tempfile::tempdir().unwrap();
-    let text = "x1 ".repeat(200_000);
     let p = d.path().join("long.txt");
-    std::fs::write(&p, &text).unwrap();
-    let t = std::time::Instant::now();
+    std::fs::write(&p, "x1 ".repeat(large)).unwrap();
     let c = analyze_json(&["--metrics", "syntax", p.to_str().unwrap()]);
     assert_eq!(c[0]["items"], 1);
-    eprintln!("200k-token item parsed in {:?}", t.elapsed());
     // a UTF-8 BOM before the first comment
     let f = d.path().join("bom.conllu");
     std::fs::write(&f, "\u{feff}# text = Hi.\n1\tHi\thi\tINTJ\tUH\t_\t0\troot\t_\t_\n2\t.\t.\tPUNCT\t.\t_\t1\tpunct\t_\t_\n\n").unwrap();

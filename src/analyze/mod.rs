@@ -135,6 +135,16 @@ pub fn accumulate<I: IntoParallelIterator<Item = String>>(
         })
 }
 
+/// Run `f`, turning a panic into its message.
+fn catch_panic<T>(f: impl FnOnce() -> T) -> std::result::Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|p| {
+        p.downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "(no message)".into())
+    })
+}
+
 fn progress_bar(total: u64, name: &str, quiet: bool) -> ProgressBar {
     if quiet {
         return ProgressBar::hidden();
@@ -193,18 +203,32 @@ pub fn analyze_spec(
                 .ok()
                 .and_then(|mut p| p.pop())
                 .unwrap_or_default();
-            let mut doc = Doc::default();
-            for text in work.texts() {
-                doc.reset_from(text);
-                if let Err(e) = add_doc(&mut acc, &mut doc, &cx) {
-                    if let Ok(mut f) = failed.lock() {
-                        f.get_or_insert(e);
-                    }
-                    break;
+            // a panic in the analysis must not abort the process (rayon
+            // aborts on a panicking spawned task): it becomes an error
+            let outcome = catch_panic(|| {
+                let mut doc = Doc::default();
+                for text in work.texts() {
+                    doc.reset_from(text);
+                    #[cfg(test)]
+                    tests::maybe_panic(text);
+                    add_doc(&mut acc, &mut doc, &cx)?;
                 }
-            }
-            if let Ok(mut p) = pool.lock() {
-                p.push(acc);
+                Ok(acc)
+            });
+            let err = match outcome {
+                Ok(Ok(acc)) => {
+                    if let Ok(mut p) = pool.lock() {
+                        p.push(acc);
+                    }
+                    None
+                }
+                Ok(Err(e)) => Some(e),
+                Err(m) => Some(Error::Other(format!("an analysis worker panicked: {m}"))),
+            };
+            if let Some(e) = err {
+                if let Ok(mut f) = failed.lock() {
+                    f.get_or_insert(e);
+                }
             }
             let _ = tx.send(());
         });
@@ -264,4 +288,56 @@ pub fn analyze_spec(
         skipped_at: report.skipped_at,
         accumulator: total,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The item text that makes a worker panic in tests.
+    const PANIC_ITEM: &str = "corplex test: panic in this worker";
+
+    /// Test-only hook: panic on [`PANIC_ITEM`].
+    pub(super) fn maybe_panic(text: &str) {
+        if text == PANIC_ITEM {
+            panic!("injected test panic");
+        }
+    }
+
+    fn analyze_lines(lines: &str) -> Result<CorpusResult> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("items.txt");
+        std::fs::write(&path, lines).unwrap();
+        let spec: CorpusSpec = path.to_string_lossy().parse().unwrap();
+        let settings = Settings {
+            groups: "lengths".parse().unwrap(),
+            ..Settings::default()
+        };
+        analyze_spec(&spec, &ReadOptions::default(), &settings, true)
+    }
+
+    #[test]
+    fn a_panicking_worker_is_an_error_not_an_abort() {
+        let ok = analyze_lines("one two\nthree four five\n").unwrap();
+        assert_eq!(ok.accumulator.items, 2);
+        let err = analyze_lines(&format!("one two\n{PANIC_ITEM}\nthree\n")).unwrap_err();
+        assert!(matches!(err, Error::Other(_)), "{err:?}");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("an analysis worker panicked: injected test panic"),
+            "{msg}"
+        );
+        assert!(!msg.contains('\n'), "{msg}");
+        // the process goes on: the next analysis works
+        assert_eq!(analyze_lines("again\n").unwrap().accumulator.items, 1);
+    }
+
+    #[test]
+    fn panic_messages_are_kept() {
+        assert_eq!(catch_panic(|| 3), Ok(3));
+        let e = catch_panic(|| -> u8 { panic!("boom {}", 7) }).unwrap_err();
+        assert_eq!(e, "boom 7");
+        let e = catch_panic(|| -> u8 { std::panic::panic_any(5u8) }).unwrap_err();
+        assert_eq!(e, "(no message)");
+    }
 }

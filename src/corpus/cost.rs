@@ -65,6 +65,7 @@ pub fn read(
     if peek_start(&mut r, path)?.is_none() {
         return Ok(());
     }
+    crate::corpus::json::check_document_size(path, &loc, opts.max_record_bytes)?;
     let v: Value = serde_json::from_reader(r).map_err(|e| {
         Error::input(
             loc.at_line(e.line() as u64),

@@ -3,6 +3,7 @@
 //! element by element; any other document is read whole and the path is
 //! applied to it.
 
+use std::cell::Cell;
 use std::io::{BufRead, Read};
 use std::path::Path;
 
@@ -90,6 +91,46 @@ pub fn strip_position(e: &serde_json::Error) -> String {
 struct Elements<'a, 'b> {
     each: &'a mut dyn FnMut(u64, Value) -> Result<()>,
     stop: &'b mut Option<Error>,
+    /// Where the element being read started, and its number.
+    bound: &'b Bound,
+}
+
+/// The byte budget of one array element (`--max-record-bytes`), shared by
+/// the element visitor and a [`Limited`] reader.
+#[derive(Default)]
+struct Bound {
+    /// Bytes read so far.
+    pos: Cell<u64>,
+    /// `pos` where the current element started.
+    start: Cell<u64>,
+    /// The current element (1-based).
+    record: Cell<u64>,
+    /// Set when an element ran over the budget.
+    over: Cell<bool>,
+}
+
+/// A reader that fails once the current element of a [`Bound`] is longer
+/// than `max` bytes, so an over-long record is never held whole.
+struct Limited<'b, R> {
+    inner: R,
+    bound: &'b Bound,
+    max: u64,
+}
+
+impl<R: Read> Read for Limited<'_, R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let b = self.bound;
+        let used = b.pos.get() - b.start.get();
+        if used > self.max {
+            b.over.set(true);
+            return Err(std::io::Error::other("record over --max-record-bytes"));
+        }
+        // never read past the budget, so the check above sees every byte
+        let room = (self.max - used + 1).min(buf.len() as u64) as usize;
+        let n = self.inner.read(&mut buf[..room.max(1)])?;
+        b.pos.set(b.pos.get() + n as u64);
+        Ok(n)
+    }
 }
 
 impl<'de> Visitor<'de> for Elements<'_, '_> {
@@ -99,7 +140,12 @@ impl<'de> Visitor<'de> for Elements<'_, '_> {
     }
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
         let mut i = 0u64;
-        while let Some(v) = seq.next_element::<Value>()? {
+        loop {
+            self.bound.start.set(self.bound.pos.get());
+            self.bound.record.set(i + 1);
+            let Some(v) = seq.next_element::<Value>()? else {
+                break;
+            };
             i += 1;
             if let Err(e) = (self.each)(i, v) {
                 *self.stop = Some(e);
@@ -126,30 +172,49 @@ fn drive<'de, R: serde_json::de::Read<'de>>(
 
 /// Stream the elements of a top-level JSON array read from `path` (through
 /// `reader`) to `each(record, value)`; a small file is parsed from memory.
+/// An element longer than `max` bytes stops the read (the array cannot be
+/// resynchronised after it), naming the record.
 pub fn stream_array<R: Read>(
     mut reader: R,
     path: &Path,
     loc: &Location,
+    max: usize,
     each: &mut dyn FnMut(u64, Value) -> Result<()>,
 ) -> Result<()> {
     let mut stop = None;
+    let bound = Bound::default();
     let elements = Elements {
         each,
         stop: &mut stop,
+        bound: &bound,
     };
     let len = std::fs::metadata(path).map(|m| m.len()).ok();
     let res = match len {
-        Some(n) if n <= SLURP_MAX => {
+        // no element of a file within the limit can exceed it
+        Some(n) if n <= SLURP_MAX && n <= max as u64 => {
             let mut buf = Vec::with_capacity(n as usize);
             reader
                 .read_to_end(&mut buf)
                 .map_err(|e| Error::io(path, e))?;
             drive(serde_json::Deserializer::from_slice(&buf), elements)
         }
-        _ => drive(serde_json::Deserializer::from_reader(reader), elements),
+        _ => {
+            let limited = Limited {
+                inner: reader,
+                bound: &bound,
+                max: max as u64,
+            };
+            drive(serde_json::Deserializer::from_reader(limited), elements)
+        }
     };
     if let Some(e) = stop {
         return Err(e);
+    }
+    if bound.over.get() {
+        return Err(Error::input(
+            loc.at_record(bound.record.get()),
+            format!("record is longer than the limit of {max} bytes (--max-record-bytes)"),
+        ));
     }
     res.map_err(|e| {
         Error::input(
@@ -187,6 +252,23 @@ pub fn peek_start<R: BufRead>(r: &mut R, path: &Path) -> Result<Option<u8>> {
     }
 }
 
+/// A document read whole is one record: one longer than `max` bytes
+/// (`--max-record-bytes`) is an error before it is read.
+pub fn check_document_size(path: &Path, loc: &Location, max: usize) -> Result<()> {
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    if len > max as u64 {
+        return Err(Error::input(
+            loc.clone(),
+            format!(
+                "the document ({len} bytes, read whole as one record) is longer than the limit of {max} bytes (--max-record-bytes)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// A JSON document: an array is streamed, records selected by the path;
 /// anything else is parsed whole and the path applied to it.
 pub fn read_json(
@@ -202,7 +284,7 @@ pub fn read_json(
     let mut r = open_text(path, counter)?;
     match peek_start(&mut r, path)? {
         None => Ok(()),
-        Some(b'[') => stream_array(r, path, &loc, &mut |i, v| {
+        Some(b'[') => stream_array(r, path, &loc, opts.max_record_bytes, &mut |i, v| {
             let at = loc.at_record(i);
             match select(&v, &fp, &at) {
                 Ok(texts) => {
@@ -215,6 +297,7 @@ pub fn read_json(
             }
         }),
         Some(_) => {
+            check_document_size(path, &loc, opts.max_record_bytes)?;
             let v: Value = serde_json::from_reader(r).map_err(|e| {
                 Error::input(
                     loc.at_line(e.line() as u64),

@@ -90,20 +90,25 @@ pub fn read(
     let mut r = open_text(path, counter)?;
     match peek_start(&mut r, path)? {
         None => Ok(()),
-        Some(b'[') => stream_array(r, path, &loc, &mut |i, v| match alpaca_turns(
-            &v,
-            &loc.at_record(i),
-        ) {
-            Ok(turns) => {
-                for (u, t) in turns {
-                    if keep(opts.role, u) {
-                        emit(sink, report, &t)?;
+        Some(b'[') => {
+            stream_array(
+                r,
+                path,
+                &loc,
+                opts.max_record_bytes,
+                &mut |i, v| match alpaca_turns(&v, &loc.at_record(i)) {
+                    Ok(turns) => {
+                        for (u, t) in turns {
+                            if keep(opts.role, u) {
+                                emit(sink, report, &t)?;
+                            }
+                        }
+                        Ok(())
                     }
-                }
-                Ok(())
-            }
-            Err(e) => bad(report, opts, e),
-        }),
+                    Err(e) => bad(report, opts, e),
+                },
+            )
+        }
         Some(_) => for_each_line(&mut r, path, &loc, opts, report, |line, text, report| {
             if text.trim().is_empty() {
                 return Ok(());

@@ -523,9 +523,11 @@ pub fn expand_globs(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Total size of a spec's files (for progress bars); missing files count 0.
+/// Total size of a spec's files, globs expanded (for progress bars);
+/// missing files count 0.
 pub fn total_bytes(spec: &CorpusSpec) -> u64 {
-    spec.paths
+    expand_globs(&spec.paths)
+        .unwrap_or_else(|_| spec.paths.clone())
         .iter()
         .filter_map(|p| std::fs::metadata(p).ok())
         .map(|m| m.len())
@@ -549,6 +551,21 @@ mod tests {
             (s.name.as_str(), s.field.as_deref()),
             ("cmds", Some("Command= (.*)"))
         );
+    }
+
+    #[test]
+    fn total_bytes_sums_glob_matches() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, len) in [("a.tfrecord-0", 10), ("a.tfrecord-1", 32), ("b.txt", 5)] {
+            std::fs::write(dir.path().join(name), vec![b'x'; len]).unwrap();
+        }
+        let glob = dir.path().join("a.tfrecord-*");
+        let spec: CorpusSpec = glob.to_string_lossy().parse().unwrap();
+        assert_eq!(total_bytes(&spec), 42);
+        let both = format!("{},{}", glob.display(), dir.path().join("b.txt").display());
+        assert_eq!(total_bytes(&both.parse().unwrap()), 47);
+        let none: CorpusSpec = dir.path().join("z*").to_string_lossy().parse().unwrap();
+        assert_eq!(total_bytes(&none), 0);
     }
 
     #[test]

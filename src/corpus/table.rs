@@ -17,8 +17,8 @@ use std::sync::Arc;
 use polars::prelude::*;
 
 use crate::corpus::{
-    check_binary, emit, for_each_line, open_file, open_text, BytesRead, ReadOptions, ReadReport,
-    Sink,
+    bad, check_binary, emit, for_each_line, open_file, open_text, BytesRead, ReadOptions,
+    ReadReport, Sink,
 };
 use crate::error::{Error, Location, Result};
 
@@ -85,9 +85,90 @@ fn emit_column(
     let s = s.cast(&DataType::String).map_err(|e| polars_err(loc, e))?;
     let ca = s.str().map_err(|e| polars_err(loc, e))?;
     for (i, v) in ca.iter().enumerate() {
+        let at = || loc.at_record(first_record + i as u64);
         match v {
+            Some(t) if t.len() > opts.max_record_bytes => {
+                let msg = format!(
+                    "cell of {} bytes is longer than the limit of {} bytes (--max-record-bytes)",
+                    t.len(),
+                    opts.max_record_bytes
+                );
+                bad(report, opts, Error::input(at(), msg))?
+            }
             Some(t) => emit(sink, report, t)?,
-            None => null_cell(report, opts, loc.at_record(first_record + i as u64)),
+            None => null_cell(report, opts, at()),
+        }
+    }
+    Ok(())
+}
+
+/// Check that no CSV record (a row as written, quoted line breaks
+/// included) is longer than `max` bytes: polars reads the file whole, so
+/// an over-long record stops the read, naming its line and record (data
+/// rows count from 1, after the header). RFC 4180 quoting: a quote opens a
+/// quoted field only at the field's start, `""` inside is a quote.
+pub fn check_csv_records<R: Read>(mut r: R, loc: &Location, max: usize) -> Result<()> {
+    let path = loc.file.clone();
+    let mut buf = vec![0u8; 64 << 10];
+    let (mut in_q, mut pending, mut field_start) = (false, false, true);
+    let (mut len, mut line, mut start_line, mut record) = (0usize, 1u64, 1u64, 0u64);
+    let too_long = |start_line: u64, record: u64| {
+        let at = loc.at_line(start_line);
+        let at = if record > 0 { at.at_record(record) } else { at };
+        Error::input(
+            at,
+            format!("record is longer than the limit of {max} bytes (--max-record-bytes)"),
+        )
+    };
+    loop {
+        let n = r.read(&mut buf).map_err(|e| Error::io(&path, e))?;
+        if n == 0 {
+            break;
+        }
+        for &c in &buf[..n] {
+            if c == b'\n' {
+                line += 1;
+            }
+            if in_q {
+                if pending {
+                    pending = false;
+                    if c == b'"' {
+                        len += 1;
+                        continue;
+                    }
+                    in_q = false;
+                } else {
+                    if c == b'"' {
+                        pending = true;
+                    }
+                    len += 1;
+                    if len > max {
+                        return Err(too_long(start_line, record));
+                    }
+                    continue;
+                }
+            }
+            match c {
+                b'"' if field_start => {
+                    in_q = true;
+                    field_start = false;
+                }
+                b',' => field_start = true,
+                b'\n' => {
+                    // the end of a record (a `\r` before it is not counted)
+                    record += 1;
+                    len = 0;
+                    start_line = line;
+                    field_start = true;
+                    continue;
+                }
+                b'\r' => continue,
+                _ => field_start = false,
+            }
+            len += 1;
+            if len > max {
+                return Err(too_long(start_line, record));
+            }
         }
     }
     Ok(())
@@ -170,6 +251,17 @@ pub fn read_csv(
         &mut scratch,
         |_, _, _| Ok(()),
     )?;
+    // no record of a file within the limit can exceed it
+    let size = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    if size > opts.max_record_bytes as u64 {
+        check_csv_records(
+            std::io::BufReader::new(open_file(path)?),
+            &Location::file(path),
+            opts.max_record_bytes,
+        )?;
+    }
     let options = |n_rows: Option<usize>| {
         CsvReadOptions::default()
             .with_has_header(true)

@@ -204,7 +204,7 @@ pub fn clean_name(s: &str) -> String {
 impl Domain {
     /// Read and validate a domain file.
     pub fn read(path: &Path) -> Result<Domain> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_utf8(path)?;
         Self::parse(&text, path)
     }
 
@@ -212,9 +212,7 @@ impl Domain {
     pub fn parse(text: &str, path: &Path) -> Result<Domain> {
         let loc = Location::file(path);
         let mut d: Domain = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|sp| text[..sp.start.min(text.len())].matches('\n').count() as u64 + 1);
+            let line = e.span().map(|sp| crate::io::line_at(text, sp.start));
             let l = match line {
                 Some(n) => loc.at_line(n),
                 None => loc.clone(),

@@ -258,12 +258,22 @@ pub struct PlanOutput {
 
 /// Run `corplex train`.
 pub fn run_train(args: &TrainArgs) -> Result<()> {
-    crate::cli::set_threads(args.threads);
     if args.size.is_some() && args.init.is_some() {
         return Err(Error::Usage("--size and --init exclude each other".into()));
     }
+    let mut cfg = args.config();
+    // The shard count decides the kernels' threading, which is set in the
+    // environment before any thread exists (`parallel::start_pool`).
+    let threads = args
+        .threads
+        .unwrap_or_else(crate::lm::parallel::default_pool_threads);
+    if cfg.init.is_none() {
+        crate::lm::train::fresh_shape(&cfg, cfg.vocab_size.max(1))?;
+    }
+    cfg.shards = crate::lm::train::resolve_shards(&cfg, &args.out, args.resume, threads)?;
+    crate::lm::parallel::start_pool(threads, cfg.shards);
     let ds = Dataset::read(&args.data)?;
-    let v = train(&ds, &args.config(), &args.out, args.resume, args.quiet)?;
+    let v = train(&ds, &cfg, &args.out, args.resume, args.quiet)?;
     println!("val_loss {v:.6}");
     Ok(())
 }

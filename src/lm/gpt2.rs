@@ -66,6 +66,29 @@ impl Config {
         })
     }
 
+    /// The first field that makes this shape unusable, with why: a zero
+    /// size, or a width that the heads do not divide.
+    pub fn problem(&self) -> Option<(&'static str, String)> {
+        let sizes = [
+            ("vocab_size", self.vocab_size),
+            ("n_positions", self.n_positions),
+            ("n_embd", self.n_embd),
+            ("n_layer", self.n_layer),
+            ("n_head", self.n_head),
+            ("n_inner", self.n_inner.unwrap_or(1)),
+        ];
+        if let Some((name, _)) = sizes.iter().find(|(_, v)| *v == 0) {
+            return Some((name, "must be at least 1".into()));
+        }
+        if self.n_embd % self.n_head != 0 {
+            return Some((
+                "n_head",
+                format!("{} heads do not divide n_embd {}", self.n_head, self.n_embd),
+            ));
+        }
+        None
+    }
+
     /// MLP width.
     pub fn inner(&self) -> usize {
         self.n_inner.unwrap_or(4 * self.n_embd)

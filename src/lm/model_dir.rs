@@ -82,7 +82,14 @@ pub fn load_config(dir: &Path) -> Result<Config> {
             }
         }
     }
-    serde_json::from_value(v).map_err(bad)
+    let c: Config = serde_json::from_value(v).map_err(bad)?;
+    if let Some((field, why)) = c.problem() {
+        return Err(Error::input(
+            crate::error::Location::file(&p).with_field(Some(field)),
+            format!("not a usable GPT-2 config: {field} {why}"),
+        ));
+    }
+    Ok(c)
 }
 
 /// Tokenizer, config and raw tensors of a Hugging Face GPT-2 folder.

@@ -18,9 +18,13 @@
 //!
 //! Single-threaded kernels are chosen through the environment, which is
 //! how candle is told: `RAYON_NUM_THREADS=1` (read by candle's matmul on
-//! every call) while shards run, and `CANDLE_NUM_THREADS=1` (read once,
-//! when candle's element-wise pool starts). [`Shards::new`] sets both
-//! before any worker exists and [`Drop`] restores the first.
+//! every call) and `CANDLE_NUM_THREADS=1` (read once, when candle's
+//! element-wise pool starts). Changing the environment while other threads
+//! run is unsound (they may read it at the same time), so it is set once,
+//! at process start, by [`start_pool`], before any thread exists; `corplex
+//! train` calls it with the resolved shard count. Without it (library use)
+//! the shards still give the same losses, with candle's kernels splitting
+//! work inside each one-thread worker.
 
 use candle_core::{Device, Tensor, Var};
 
@@ -38,11 +42,49 @@ pub const SHARD_MAX_PARAMS: usize = 32_000_000;
 /// The default shard count: one per core (at most one per example) for
 /// models up to [`SHARD_MAX_PARAMS`], else 1.
 pub fn auto_shards(n_params: usize, rows: usize) -> usize {
+    auto_shards_for(n_params, rows, rayon::current_num_threads())
+}
+
+/// [`auto_shards`] for a pool of `threads` threads (which need not exist yet).
+pub fn auto_shards_for(n_params: usize, rows: usize, threads: usize) -> usize {
     if n_params > SHARD_MAX_PARAMS {
         1
     } else {
-        rayon::current_num_threads().min(rows).max(1)
+        threads.min(rows).max(1)
     }
+}
+
+/// The size rayon gives its global pool when nothing else asks:
+/// `RAYON_NUM_THREADS` when set and positive, else the available cores.
+/// Reads the environment only, starting no thread.
+pub fn default_pool_threads() -> usize {
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|s| s.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
+}
+
+/// Process start-up for training with `shards` shards: with more than one,
+/// candle's kernels are made single-threaded (`RAYON_NUM_THREADS=1`, and
+/// `CANDLE_NUM_THREADS=1` unless set), then rayon's global pool is started
+/// with `threads` threads (so the variable does not shrink it). Must run
+/// before any other thread of the process exists, since it sets
+/// environment variables; a pool that already exists keeps its size.
+pub fn start_pool(threads: usize, shards: usize) {
+    if shards > 1 {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+        if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+            std::env::set_var("CANDLE_NUM_THREADS", "1");
+        }
+    }
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build_global();
 }
 
 /// Rows of a micro-batch per shard: dealt round-robin, so that shards of
@@ -103,7 +145,6 @@ fn shard_grads(
 /// The workers of data-parallel training.
 pub struct Shards {
     pools: Vec<rayon::ThreadPool>,
-    saved_rayon_env: Option<Option<std::ffi::OsString>>,
 }
 
 impl std::fmt::Debug for Shards {
@@ -116,23 +157,12 @@ impl std::fmt::Debug for Shards {
 
 impl Shards {
     /// `workers` shards per micro-batch (1: no sharding; every kernel is
-    /// split over the global thread pool as usual). Call before the first
-    /// candle operation of the process when `workers > 1`, so that candle's
-    /// element-wise pool starts single-threaded.
+    /// split over the global thread pool as usual). For single-threaded
+    /// kernels in the shards, call [`start_pool`] first, at process start.
     pub fn new(workers: usize) -> candle_core::Result<Shards> {
         let workers = workers.max(1);
         if workers == 1 {
-            return Ok(Shards {
-                pools: Vec::new(),
-                saved_rayon_env: None,
-            });
-        }
-        // The global pool keeps its size: start it before the variable changes.
-        let _ = rayon::current_num_threads();
-        let saved = std::env::var_os("RAYON_NUM_THREADS");
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-        if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
-            std::env::set_var("CANDLE_NUM_THREADS", "1");
+            return Ok(Shards { pools: Vec::new() });
         }
         let pools = (0..workers)
             .map(|i| {
@@ -143,10 +173,7 @@ impl Shards {
                     .map_err(|e| candle_core::Error::Msg(format!("worker thread: {e}")))
             })
             .collect::<candle_core::Result<_>>()?;
-        Ok(Shards {
-            pools,
-            saved_rayon_env: Some(saved),
-        })
+        Ok(Shards { pools })
     }
 
     /// Number of shards a micro-batch is split into (at most).
@@ -241,16 +268,6 @@ impl Shards {
             out.1 += n;
         }
         Ok(out)
-    }
-}
-
-impl Drop for Shards {
-    fn drop(&mut self) {
-        match self.saved_rayon_env.take() {
-            Some(Some(v)) => std::env::set_var("RAYON_NUM_THREADS", v),
-            Some(None) => std::env::remove_var("RAYON_NUM_THREADS"),
-            None => {}
-        }
     }
 }
 

@@ -286,6 +286,10 @@ pub fn train(
     quiet: bool,
 ) -> Result<f64> {
     let dev = Device::Cpu;
+    if cfg.init.is_none() {
+        // a bad shape fails before the run folder is made
+        fresh_shape(cfg, cfg.vocab_size.max(1))?;
+    }
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let pointer = out.join("checkpoint.json");
     let mut cfg = cfg.clone();
@@ -302,15 +306,8 @@ pub fn train(
             out.display()
         )));
     }
-    // Shards: the saved number on resume, else one per core (before any
-    // candle operation: see `parallel::Shards::new`).
-    if cfg.shards == 0 {
-        cfg.shards = if resuming {
-            crate::io::read_json::<TrainConfig>(&out.join("train_config.json"))?.shards
-        } else {
-            crate::lm::parallel::auto_shards(planned_params(&cfg)?, cfg.batch_size)
-        };
-    }
+    // Shards: the saved number on resume, else one per core.
+    cfg.shards = resolve_shards(&cfg, out, resume, rayon::current_num_threads())?;
     let shards = Shards::new(cfg.shards).map_err(cerr)?;
     // Tokenizer and model shape: fixed at the start of a run, reread on resume.
     let (tok, config, mut weights) = if resuming {
@@ -539,6 +536,29 @@ pub fn object_vocabulary(ds: &Dataset) -> Vec<String> {
     set.into_iter().collect()
 }
 
+/// The shard count of a run: `cfg.shards` when set, else the saved one
+/// when resuming a run in `out`, else one per thread of a pool of
+/// `threads` ([`crate::lm::parallel::auto_shards_for`]). Starts no thread.
+pub fn resolve_shards(
+    cfg: &TrainConfig,
+    out: &Path,
+    resume: bool,
+    threads: usize,
+) -> Result<usize> {
+    if cfg.shards > 0 {
+        return Ok(cfg.shards);
+    }
+    let saved = out.join("train_config.json");
+    if resume && out.join("checkpoint.json").exists() {
+        return Ok(crate::io::read_json::<TrainConfig>(&saved)?.shards);
+    }
+    Ok(crate::lm::parallel::auto_shards_for(
+        planned_params(cfg)?,
+        cfg.batch_size,
+        threads,
+    ))
+}
+
 /// The parameter count of the model a fresh run will build, from the
 /// settings alone (the vocabulary of a BPE still to be trained taken at its
 /// asked size): enough to choose the shard count before any tensor exists.
@@ -551,13 +571,23 @@ fn planned_params(cfg: &TrainConfig) -> Result<usize> {
     } else {
         50_260
     };
+    Ok(fresh_shape(cfg, vocab)?.n_params())
+}
+
+/// The shape of a fresh model: the named size with the overrides, checked
+/// (a zero size or heads that do not divide the width are usage errors).
+pub fn fresh_shape(cfg: &TrainConfig, vocab: usize) -> Result<Config> {
     let size = cfg.size.as_deref().unwrap_or("tiny");
     let mut c = Config::named(size, vocab)
         .ok_or_else(|| Error::Usage(format!("unknown --size `{size}` (tiny, small, medium)")))?;
     c.n_embd = cfg.n_embd.unwrap_or(c.n_embd);
     c.n_layer = cfg.n_layer.unwrap_or(c.n_layer);
+    c.n_head = cfg.n_head.unwrap_or(c.n_head);
     c.n_positions = cfg.n_positions.unwrap_or(c.n_positions);
-    Ok(c.n_params())
+    if let Some((field, why)) = c.problem() {
+        return Err(Error::Usage(format!("--{} {why}", field.replace('_', "-"))));
+    }
+    Ok(c)
 }
 
 fn fresh_model(
@@ -593,32 +623,12 @@ fn fresh_model(
             .collect();
         return Ok((tok, config, w));
     }
-    let size = cfg.size.as_deref().unwrap_or("tiny");
     let tok = if cfg.train_tokenizer {
         Bpe::train(data::texts(ds).into_iter(), cfg.vocab_size)?
     } else {
         Bpe::gpt2()?
     };
-    let mut config = Config::named(size, tok.vocab_size())
-        .ok_or_else(|| Error::Usage(format!("unknown --size `{size}` (tiny, small, medium)")))?;
-    if let Some(e) = cfg.n_embd {
-        config.n_embd = e;
-    }
-    if let Some(l) = cfg.n_layer {
-        config.n_layer = l;
-    }
-    if let Some(h) = cfg.n_head {
-        config.n_head = h;
-    }
-    if let Some(p) = cfg.n_positions {
-        config.n_positions = p;
-    }
-    if config.n_embd % config.n_head != 0 {
-        return Err(Error::Usage(format!(
-            "n_embd {} is not a multiple of n_head {}",
-            config.n_embd, config.n_head
-        )));
-    }
+    let config = fresh_shape(cfg, tok.vocab_size())?;
     let w = config.init(cfg.seed, dev).map_err(cerr)?;
     Ok((tok, config, w))
 }

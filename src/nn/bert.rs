@@ -48,6 +48,39 @@ pub struct BertConfig {
     pub id2label: HashMap<String, String>,
 }
 
+impl BertConfig {
+    /// The first field that makes this shape unusable, with why.
+    pub fn problem(&self) -> Option<(&'static str, String)> {
+        let sizes = [
+            ("vocab_size", self.vocab_size),
+            ("hidden_size", self.hidden_size),
+            ("num_hidden_layers", self.num_hidden_layers),
+            ("num_attention_heads", self.num_attention_heads),
+            ("intermediate_size", self.intermediate_size),
+            ("type_vocab_size", self.type_vocab_size),
+        ];
+        if let Some((name, _)) = sizes.iter().find(|(_, v)| *v == 0) {
+            return Some((name, "must be at least 1".into()));
+        }
+        if self.max_position_embeddings < 2 {
+            return Some((
+                "max_position_embeddings",
+                "must be at least 2 ([CLS] and [SEP])".into(),
+            ));
+        }
+        if self.hidden_size % self.num_attention_heads != 0 {
+            return Some((
+                "num_attention_heads",
+                format!(
+                    "{} heads do not divide hidden_size {}",
+                    self.num_attention_heads, self.hidden_size
+                ),
+            ));
+        }
+        None
+    }
+}
+
 fn two() -> usize {
     2
 }
@@ -231,6 +264,12 @@ impl BertPos {
                 format!("not a BERT config: {e}"),
             )
         })?;
+        if let Some((field, why)) = config.problem() {
+            return Err(Error::input(
+                crate::error::Location::file(&cp).with_field(Some(field)),
+                format!("not a usable BERT config: {field} {why}"),
+            ));
+        }
         let wp = dir.join("model.safetensors");
         let w = crate::nn::weights::load_f32(&wp, &dev)?;
         let model = BertTagger::from_tensors(config, &w)

@@ -51,11 +51,9 @@ pub fn default_path() -> PathBuf {
 impl Registry {
     /// Read a registry file.
     pub fn load(path: &Path) -> Result<Registry> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_utf8(path)?;
         let f: File = toml::from_str(&text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start].matches('\n').count() as u64 + 1);
+            let line = e.span().map(|s| crate::io::line_at(&text, s.start));
             let loc = Location {
                 line,
                 ..Location::file(path)

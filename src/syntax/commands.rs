@@ -158,7 +158,10 @@ fn jackknife_tags(
     folds: usize,
     epochs: usize,
     seed: u64,
-) -> Vec<Vec<String>> {
+) -> Result<Vec<Vec<String>>> {
+    if epochs == 0 {
+        return Err(Error::Usage("--fold-epochs must be at least 1".into()));
+    }
     let mut tags: Vec<Vec<String>> = vec![Vec::new(); train.len()];
     let pb = bar(folds as u64, "jackknife taggers");
     for k in 0..folds {
@@ -177,7 +180,7 @@ fn jackknife_tags(
             seed + k as u64,
             0.01,
             |_, _| {},
-        );
+        )?;
         let out: Vec<(usize, Vec<String>)> = held
             .par_iter()
             .map(|&i| {
@@ -197,10 +200,17 @@ fn jackknife_tags(
         pb.inc(1);
     }
     pb.finish_and_clear();
-    tags
+    Ok(tags)
 }
 
 fn train(args: &TrainArgs) -> Result<()> {
+    // settings first: a bad number fails before the corpora are read
+    if args.epochs == 0 {
+        return Err(Error::Usage("--epochs must be at least 1".into()));
+    }
+    if args.which == Which::Parser && args.folds > 1 && args.fold_epochs == 0 {
+        return Err(Error::Usage("--fold-epochs must be at least 1".into()));
+    }
     let train = conllu::read_file(&args.train)?;
     let dev = conllu::read_file(&args.dev)?;
     eprintln!(
@@ -232,7 +242,7 @@ fn train(args: &TrainArgs) -> Result<()> {
                     });
                     pb.inc(1);
                 },
-            );
+            )?;
             pb.finish_and_clear();
             save(&args.out, &t)?;
             let best = hist
@@ -263,7 +273,7 @@ fn train(args: &TrainArgs) -> Result<()> {
             let mut train = train;
             if args.folds > 1 {
                 let tags =
-                    jackknife_tags(&train, &clusters, args.folds, args.fold_epochs, args.seed);
+                    jackknife_tags(&train, &clusters, args.folds, args.fold_epochs, args.seed)?;
                 for (s, t) in train.iter_mut().zip(tags) {
                     for (w, x) in s.words.iter_mut().zip(t) {
                         w.xpos = x;
@@ -298,7 +308,7 @@ fn train(args: &TrainArgs) -> Result<()> {
                     });
                     pb.inc(1);
                 },
-            );
+            )?;
             pb.finish_and_clear();
             save(&args.out, &p)?;
             let best = hist

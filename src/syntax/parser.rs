@@ -524,7 +524,7 @@ impl Parser {
 
     /// Train on sentences whose XPOS column holds the tags to parse from;
     /// with non-empty `clusters` the cluster features are used, and the
-    /// classes are stored in the model.
+    /// classes are stored in the model. `epochs` of 0 is a usage error.
     #[allow(clippy::too_many_arguments)]
     pub fn train(
         train: &[Sentence],
@@ -534,7 +534,12 @@ impl Parser {
         seed: u64,
         prune: f32,
         mut on_epoch: impl FnMut(&EpochScore, f64),
-    ) -> (Parser, Vec<EpochScore>) {
+    ) -> crate::error::Result<(Parser, Vec<EpochScore>)> {
+        if epochs == 0 {
+            return Err(crate::error::Error::Usage(
+                "--epochs must be at least 1".into(),
+            ));
+        }
         let mut labels = vec!["root".to_string()];
         let mut label_of: FxHashMap<String, u16> = FxHashMap::default();
         label_of.insert("root".into(), 0);
@@ -624,7 +629,7 @@ impl Parser {
             }
             history.push(sc);
         }
-        (best.expect("at least one epoch").1, history)
+        Ok((best.expect("at least one epoch").1, history))
     }
 
     /// (UAS, LAS) with punctuation, tags given by `tags_of`. LAS compares

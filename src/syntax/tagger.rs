@@ -285,6 +285,7 @@ impl Tagger {
     /// Train on `train`, scoring `dev` after each epoch; the epoch with the
     /// best dev XPOS+UPOS is kept. With non-empty `clusters` the cluster
     /// features are used, and the classes are stored in the model.
+    /// `epochs` of 0 is a usage error.
     #[allow(clippy::too_many_arguments)]
     pub fn train(
         train: &[Sentence],
@@ -294,7 +295,12 @@ impl Tagger {
         seed: u64,
         prune: f32,
         mut on_epoch: impl FnMut(&EpochScore, f64),
-    ) -> (Tagger, Vec<EpochScore>) {
+    ) -> crate::error::Result<(Tagger, Vec<EpochScore>)> {
+        if epochs == 0 {
+            return Err(crate::error::Error::Usage(
+                "--epochs must be at least 1".into(),
+            ));
+        }
         // classes and tag dictionary
         let mut class_of: FxHashMap<(String, String), u16> = FxHashMap::default();
         let mut classes = Vec::new();
@@ -390,6 +396,6 @@ impl Tagger {
             }
             history.push(score);
         }
-        (best.expect("at least one epoch").1, history)
+        Ok((best.expect("at least one epoch").1, history))
     }
 }

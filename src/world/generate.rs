@@ -463,12 +463,24 @@ pub fn parse_weight(text: &str) -> std::result::Result<(Family, f64), String> {
     Ok((f, w))
 }
 
+/// The most items (`n` plus `dev`) one run may ask for, so that a huge
+/// `--n` is a usage error instead of an allocation failure.
+pub const MAX_ITEMS: usize = 10_000_000;
+
 /// Generate the splits `opts` asks for (`round(n * test_fraction)` of the
 /// `n` items test).
 pub fn generate(opts: &Options) -> Result<Generated> {
     let (n, seed, test_fraction) = (opts.n, opts.seed, opts.test_fraction);
     if n < 2 {
         return Err(Error::Usage("--n must be at least 2".into()));
+    }
+    if n > MAX_ITEMS {
+        return Err(Error::Usage(format!("--n must be at most {MAX_ITEMS}")));
+    }
+    if opts.dev > MAX_ITEMS - n {
+        return Err(Error::Usage(format!(
+            "--n plus --dev must be at most {MAX_ITEMS}"
+        )));
     }
     if !(test_fraction > 0.0 && test_fraction < 1.0) {
         return Err(Error::Usage(

@@ -151,13 +151,6 @@ fn mutate(seed: &[u8], rng: &mut ChaCha8Rng) -> Vec<u8> {
     v
 }
 
-/// What reading one mutant gave.
-enum Outcome {
-    Ok,
-    /// The error's message.
-    Err(String),
-}
-
 /// Check an error: an input error in one line naming the file and a
 /// location. Returns a description of the violation, if any.
 fn check_error(e: &Error, path: &Path, file_level_ok: bool) -> Option<String> {
@@ -246,7 +239,7 @@ fn fuzz(
             max_record_bytes: if rng.random() { 512 } else { 16 << 20 },
             ..ReadOptions::default()
         };
-        let outcome = match read(&path, &opts) {
+        let rejected_now = match read(&path, &opts) {
             Err(p) => {
                 failures.push(format!(
                     "{} mutant {i}: PANIC {} (bytes {:?})",
@@ -256,15 +249,15 @@ fn fuzz(
                 ));
                 continue;
             }
-            Ok(Ok(())) => Outcome::Ok,
+            Ok(Ok(())) => false,
             Ok(Err(e)) => {
                 if let Some(v) = check_error(&e, &path, case.file_level_errors_ok) {
                     failures.push(format!("{} mutant {i}: {v}", case.name));
                 }
-                Outcome::Err(e.to_string())
+                true
             }
         };
-        if let Outcome::Err(_) = outcome {
+        if rejected_now {
             errors += 1;
             // keep a few rejected mutants (with the default options) for the binary
             if rejected.len() < 20 && !opts.skip_bad && opts.max_record_bytes == 16 << 20 {
@@ -468,7 +461,18 @@ fn corpus_cases() -> Vec<Case> {
     cases
 }
 
-fn toml_cases() -> Vec<(Case, &'static dyn Fn(&Path) -> corplex::error::Result<()>)> {
+/// A TOML loader under test.
+type Loader = fn(&Path) -> corplex::error::Result<()>;
+
+fn read_domain(p: &Path) -> corplex::error::Result<()> {
+    corplex::generate::domain::Domain::read(p).map(|_| ())
+}
+
+fn read_registry(p: &Path) -> corplex::error::Result<()> {
+    corplex::report::registry::Registry::load(p).map(|_| ())
+}
+
+fn toml_cases() -> Vec<(Case, Loader)> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let domain = std::fs::read(root.join("corpora/domains/kitchen.toml")).unwrap();
     let tabletop = std::fs::read(root.join("corpora/domains/tabletop.toml")).unwrap();
@@ -479,10 +483,6 @@ fn toml_cases() -> Vec<(Case, &'static dyn Fn(&Path) -> corplex::error::Result<(
         .take(40)
         .collect::<Vec<_>>()
         .join(&b'\n');
-    let read_domain: &'static dyn Fn(&Path) -> corplex::error::Result<()> =
-        &|p: &Path| corplex::generate::domain::Domain::read(p).map(|_| ());
-    let read_registry: &'static dyn Fn(&Path) -> corplex::error::Result<()> =
-        &|p: &Path| corplex::report::registry::Registry::load(p).map(|_| ());
     vec![
         (
             Case {
@@ -493,7 +493,7 @@ fn toml_cases() -> Vec<(Case, &'static dyn Fn(&Path) -> corplex::error::Result<(
                 n: 5000,
                 file_level_errors_ok: false,
             },
-            read_domain,
+            read_domain as Loader,
         ),
         (
             Case {
@@ -504,7 +504,7 @@ fn toml_cases() -> Vec<(Case, &'static dyn Fn(&Path) -> corplex::error::Result<(
                 n: 5000,
                 file_level_errors_ok: false,
             },
-            read_registry,
+            read_registry as Loader,
         ),
     ]
 }
@@ -544,9 +544,11 @@ fn every_reader_survives_mutated_files() {
         let sub = dir.path().join(case.name);
         std::fs::create_dir_all(&sub).unwrap();
         let read = corpus_reader(case.field);
+        let t = std::time::Instant::now();
         let (n, rejected) = fuzz(&case, 0x5eed + k as u64, &sub, &read);
         total += n;
-        counts.push(format!("{} {n}", case.name));
+        counts.push(format!("{} {n} {:.1}s", case.name, t.elapsed().as_secs_f64()));
+        eprintln!("fuzz: {}", counts.last().unwrap());
         samples.push((case.name.to_string(), case.field, rejected));
     }
     let mut toml_samples = Vec::new();
@@ -554,9 +556,11 @@ fn every_reader_survives_mutated_files() {
         let sub = dir.path().join(case.name);
         std::fs::create_dir_all(&sub).unwrap();
         let read = |p: &Path, _: &ReadOptions| catch_unwind(AssertUnwindSafe(|| load(p)));
+        let t = std::time::Instant::now();
         let (n, rejected) = fuzz(&case, 0x70_6d6c + k as u64, &sub, &read);
         total += n;
-        counts.push(format!("{} {n}", case.name));
+        counts.push(format!("{} {n} {:.1}s", case.name, t.elapsed().as_secs_f64()));
+        eprintln!("fuzz: {}", counts.last().unwrap());
         toml_samples.push((case.name, rejected));
     }
     let fuzz_secs = t0.elapsed().as_secs_f64();

@@ -126,8 +126,11 @@ impl<R: Read> Read for Limited<'_, R> {
             return Err(std::io::Error::other("record over --max-record-bytes"));
         }
         // never read past the budget, so the check above sees every byte
-        let room = (self.max - used + 1).min(buf.len() as u64) as usize;
-        let n = self.inner.read(&mut buf[..room.max(1)])?;
+        if buf.is_empty() {
+            return Ok(0);
+        }
+        let room = (self.max - used).saturating_add(1).min(buf.len() as u64) as usize;
+        let n = self.inner.read(&mut buf[..room])?;
         b.pos.set(b.pos.get() + n as u64);
         Ok(n)
     }

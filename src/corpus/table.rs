@@ -58,10 +58,25 @@ fn polars_err(loc: &Location, e: PolarsError) -> Error {
         .lines()
         .find(|l| !l.trim().is_empty())
         .unwrap_or("unknown error");
-    Error::input(
-        loc.clone(),
-        format!("cannot read the table: {}", first.trim()),
-    )
+    // and at most 200 characters of it (polars quotes whole fields)
+    let first = first.trim();
+    let short = match first.char_indices().nth(200) {
+        Some((i, _)) => format!("{}…", &first[..i]),
+        None => first.to_string(),
+    };
+    Error::input(loc.clone(), format!("cannot read the table: {short}"))
+}
+
+/// A polars error on a CSV file: the record whose quoting is malformed
+/// when there is one (polars does not say which), else polars' message.
+fn csv_err(path: &Path, loc: &Location, e: PolarsError) -> Error {
+    let scan = open_file(path).and_then(|f| {
+        check_csv_records(std::io::BufReader::new(f), loc, usize::MAX, true)
+    });
+    match scan {
+        Err(located @ Error::Input { .. }) => located,
+        _ => polars_err(loc, e),
+    }
 }
 
 /// A row without a value in the column is no item; with `--skip-bad` it
@@ -106,17 +121,30 @@ fn emit_column(
 /// included) is longer than `max` bytes: polars reads the file whole, so
 /// an over-long record stops the read, naming its line and record (data
 /// rows count from 1, after the header). RFC 4180 quoting: a quote opens a
-/// quoted field only at the field's start, `""` inside is a quote.
-pub fn check_csv_records<R: Read>(mut r: R, loc: &Location, max: usize) -> Result<()> {
+/// quoted field only at the field's start, `""` inside is a quote. With
+/// `quoting`, a closing quote followed by more of the field, or a quoted
+/// field still open at the end of the file, is an error too.
+pub fn check_csv_records<R: Read>(
+    mut r: R,
+    loc: &Location,
+    max: usize,
+    quoting: bool,
+) -> Result<()> {
     let path = loc.file.clone();
     let mut buf = vec![0u8; 64 << 10];
     let (mut in_q, mut pending, mut field_start) = (false, false, true);
     let (mut len, mut line, mut start_line, mut record) = (0usize, 1u64, 1u64, 0u64);
+    let at = |line: u64, record: u64| {
+        let at = loc.at_line(line);
+        if record > 0 {
+            at.at_record(record)
+        } else {
+            at
+        }
+    };
     let too_long = |start_line: u64, record: u64| {
-        let at = loc.at_line(start_line);
-        let at = if record > 0 { at.at_record(record) } else { at };
         Error::input(
-            at,
+            at(start_line, record),
             format!("record is longer than the limit of {max} bytes (--max-record-bytes)"),
         )
     };
@@ -137,6 +165,12 @@ pub fn check_csv_records<R: Read>(mut r: R, loc: &Location, max: usize) -> Resul
                         continue;
                     }
                     in_q = false;
+                    if quoting && !matches!(c, b',' | b'\n' | b'\r') {
+                        return Err(Error::input(
+                            at(line, record),
+                            "malformed CSV: text after the closing quote of a field (RFC 4180: a quote inside a quoted field is written \"\")",
+                        ));
+                    }
                 } else {
                     if c == b'"' {
                         pending = true;
@@ -170,6 +204,12 @@ pub fn check_csv_records<R: Read>(mut r: R, loc: &Location, max: usize) -> Resul
                 return Err(too_long(start_line, record));
             }
         }
+    }
+    if quoting && in_q && !pending {
+        return Err(Error::input(
+            at(start_line, record),
+            "malformed CSV: a quoted field is not closed before the end of the file",
+        ));
     }
     Ok(())
 }
@@ -260,6 +300,7 @@ pub fn read_csv(
             std::io::BufReader::new(open_file(path)?),
             &Location::file(path),
             opts.max_record_bytes,
+            false,
         )?;
     }
     let options = |n_rows: Option<usize>| {
@@ -277,7 +318,7 @@ pub fn read_csv(
     let schema_df = options(Some(0))
         .try_into_reader_with_file_path(Some(path.to_path_buf()))
         .and_then(|r| r.finish())
-        .map_err(|e| polars_err(&loc, e))?;
+        .map_err(|e| csv_err(path, &loc, e))?;
     let names: Vec<String> = schema_df
         .get_column_names()
         .iter()
@@ -289,7 +330,7 @@ pub fn read_csv(
         .with_columns(Some(Arc::from([PlSmallStr::from(col.as_str())])))
         .try_into_reader_with_file_path(Some(path.to_path_buf()))
         .and_then(|r| r.finish())
-        .map_err(|e| polars_err(&loc, e))?;
+        .map_err(|e| csv_err(path, &loc, e))?;
     if let Some(c) = &counter {
         c.fetch_add(
             std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),

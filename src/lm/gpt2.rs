@@ -78,7 +78,7 @@ impl Config {
             ("n_inner", self.n_inner.unwrap_or(1)),
         ];
         if let Some((name, _)) = sizes.iter().find(|(_, v)| *v == 0) {
-            return Some((name, "must be at least 1".into()));
+            return Some((*name, "must be at least 1".into()));
         }
         if self.n_embd % self.n_head != 0 {
             return Some((

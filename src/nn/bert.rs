@@ -60,7 +60,7 @@ impl BertConfig {
             ("type_vocab_size", self.type_vocab_size),
         ];
         if let Some((name, _)) = sizes.iter().find(|(_, v)| *v == 0) {
-            return Some((name, "must be at least 1".into()));
+            return Some((*name, "must be at least 1".into()));
         }
         if self.max_position_embeddings < 2 {
             return Some((

@@ -60,9 +60,18 @@ impl fmt::Display for Location {
             write!(f, ": record {r}")?;
         }
         if let Some(field) = &self.field {
-            write!(f, ": field `{field}`")?;
+            write!(f, ": field `{}`", one_line(field))?;
         }
         Ok(())
+    }
+}
+
+/// `s` with line breaks written as `\n` and `\r`.
+fn one_line(s: &str) -> std::borrow::Cow<'_, str> {
+    if s.contains(['\n', '\r']) {
+        s.replace('\n', "\\n").replace('\r', "\\r").into()
+    } else {
+        s.into()
     }
 }
 
@@ -94,11 +103,13 @@ pub enum Error {
 }
 
 impl Error {
-    /// An input error at a location.
+    /// An input error at a location. Line breaks in the message (from
+    /// quoted input: keys, fields) are written as `\n`, so it stays one line.
     pub fn input(loc: Location, msg: impl Into<String>) -> Self {
+        let msg = msg.into();
         Error::Input {
             loc,
-            msg: msg.into(),
+            msg: one_line(&msg).into_owned(),
         }
     }
     /// An I/O error on a path.

@@ -167,10 +167,15 @@ fn check_error(e: &Error, path: &Path, file_level_ok: bool) -> Option<String> {
     }
     match e {
         Error::Input { loc, msg: m } => {
+            // a document read whole is one record: errors about all of it
+            // (no field named for an object, longer than the limit) need
+            // no place inside it
+            let whole = m.contains("name a field as PATH#FIELD") || m.contains("the document (");
             let located = loc.line.is_some()
                 || loc.record.is_some()
                 || loc.field.is_some()
-                || m.contains("byte");
+                || m.contains("byte")
+                || whole;
             if !located && !file_level_ok {
                 return Some(format!("no location: {msg:?}"));
             }
@@ -204,6 +209,15 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
         .map(|s| s.to_string())
         .or_else(|| p.downcast_ref::<String>().cloned())
         .unwrap_or_else(|| "(no message)".into())
+}
+
+/// Whether a case runs: all, or those `CORPLEX_FUZZ_ONLY` (a comma list
+/// of case names) names.
+fn selected(name: &str) -> bool {
+    match std::env::var("CORPLEX_FUZZ_ONLY") {
+        Ok(only) => only.split(',').any(|n| n == name),
+        Err(_) => true,
+    }
 }
 
 fn scale() -> usize {
@@ -541,6 +555,9 @@ fn every_reader_survives_mutated_files() {
     let mut counts = Vec::new();
     let mut samples: Vec<(String, Option<&'static str>, Vec<PathBuf>)> = Vec::new();
     for (k, case) in corpus_cases().into_iter().enumerate() {
+        if !selected(case.name) {
+            continue;
+        }
         let sub = dir.path().join(case.name);
         std::fs::create_dir_all(&sub).unwrap();
         let read = corpus_reader(case.field);
@@ -553,6 +570,9 @@ fn every_reader_survives_mutated_files() {
     }
     let mut toml_samples = Vec::new();
     for (k, (case, load)) in toml_cases().into_iter().enumerate() {
+        if !selected(case.name) {
+            continue;
+        }
         let sub = dir.path().join(case.name);
         std::fs::create_dir_all(&sub).unwrap();
         let read = |p: &Path, _: &ReadOptions| catch_unwind(AssertUnwindSafe(|| load(p)));
@@ -608,5 +628,7 @@ fn every_reader_survives_mutated_files() {
         counts.join(", "),
         t0.elapsed().as_secs_f64()
     );
-    assert!(total >= 100_000 || scale() == 0, "{total} mutations");
+    if std::env::var_os("CORPLEX_FUZZ_ONLY").is_none() {
+        assert!(total >= 100_000, "{total} mutations");
+    }
 }

@@ -318,7 +318,8 @@ pub fn read_csv(
     let schema_df = options(Some(0))
         .try_into_reader_with_file_path(Some(path.to_path_buf()))
         .and_then(|r| r.finish())
-        .map_err(|e| csv_err(path, &loc, e))?;
+        // with no rows asked, polars reads the header record only
+        .map_err(|e| csv_err(path, &loc.at_line(1), e))?;
     let names: Vec<String> = schema_df
         .get_column_names()
         .iter()

@@ -341,8 +341,40 @@ pub fn read_csv(
     emit_column(&df, &col, &loc, 1, opts, report, sink)
 }
 
+/// Run a polars call on a Parquet file: polars panics on some corrupt
+/// files (thrift metadata, page offsets) instead of returning an error, so
+/// a panic becomes an input error naming the file.
+fn guarded<T>(loc: &Location, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let why = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        let why: String = why.lines().next().unwrap_or("").chars().take(200).collect();
+        Err(Error::input(
+            loc.clone(),
+            format!("corrupt Parquet file (the reader failed: {why})"),
+        ))
+    })
+}
+
 /// An Apache Parquet file, one column, read in slices of rows.
 pub fn read_parquet(
+    path: &Path,
+    field: Option<&str>,
+    opts: &ReadOptions,
+    counter: Option<BytesRead>,
+    report: &mut ReadReport,
+    sink: &mut Sink<'_>,
+) -> Result<()> {
+    let loc = Location::file(path).with_field(field);
+    guarded(&loc, || {
+        read_parquet_unguarded(path, field, opts, counter, report, sink)
+    })
+}
+
+fn read_parquet_unguarded(
     path: &Path,
     field: Option<&str>,
     opts: &ReadOptions,

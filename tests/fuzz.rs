@@ -362,7 +362,10 @@ fn corpus_cases() -> Vec<Case> {
         file_level_errors_ok: false,
     };
     let rt1 = tfrecord(&[
-        &example("steps/language_instruction", &["pick the can", "pick the can"]),
+        &example(
+            "steps/language_instruction",
+            &["pick the can", "pick the can"],
+        ),
         &example("steps/language_instruction", &["", "open the top drawer"]),
     ]);
     let other = tfrecord(&[&example("instruction", &["move the block left"])]);
@@ -564,7 +567,11 @@ fn every_reader_survives_mutated_files() {
         let t = std::time::Instant::now();
         let (n, rejected) = fuzz(&case, 0x5eed + k as u64, &sub, &read);
         total += n;
-        counts.push(format!("{} {n} {:.1}s", case.name, t.elapsed().as_secs_f64()));
+        counts.push(format!(
+            "{} {n} {:.1}s",
+            case.name,
+            t.elapsed().as_secs_f64()
+        ));
         eprintln!("fuzz: {}", counts.last().unwrap());
         samples.push((case.name.to_string(), case.field, rejected));
     }
@@ -579,7 +586,11 @@ fn every_reader_survives_mutated_files() {
         let t = std::time::Instant::now();
         let (n, rejected) = fuzz(&case, 0x70_6d6c + k as u64, &sub, &read);
         total += n;
-        counts.push(format!("{} {n} {:.1}s", case.name, t.elapsed().as_secs_f64()));
+        counts.push(format!(
+            "{} {n} {:.1}s",
+            case.name,
+            t.elapsed().as_secs_f64()
+        ));
         eprintln!("fuzz: {}", counts.last().unwrap());
         toml_samples.push((case.name, rejected));
     }

@@ -163,8 +163,13 @@ fn long_items_parse_in_linear_time_and_conllu_bom_is_read() {
         tl = tl.min(time(large));
     }
     let ratio = tl / ts;
-    eprintln!("{small} tokens: {ts:.4}s, {large}: {tl:.4}s, ratio {ratio:.1} (linear 8, quadratic 64)");
-    assert!(ratio < 24.0, "8x longer item took {ratio:.1}x as long: not linear");
+    eprintln!(
+        "{small} tokens: {ts:.4}s, {large}: {tl:.4}s, ratio {ratio:.1} (linear 8, quadratic 64)"
+    );
+    assert!(
+        ratio < 24.0,
+        "8x longer item took {ratio:.1}x as long: not linear"
+    );
     // and through the binary: a 200k-token item is one item
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("long.txt");

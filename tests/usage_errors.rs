@@ -11,7 +11,10 @@ use std::path::Path;
 fn fails(args: &[&str]) -> String {
     let out = corplex(args);
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!err.contains("panicked"), "corplex {args:?} panicked: {err}");
+    assert!(
+        !err.contains("panicked"),
+        "corplex {args:?} panicked: {err}"
+    );
     assert_eq!(
         out.status.code(),
         Some(2),
@@ -28,7 +31,9 @@ fn s(p: &Path) -> &str {
 }
 
 fn fixture(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/lm").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/lm")
+        .join(name)
 }
 
 /// A copy of a fixture model folder with one config field replaced.
@@ -40,8 +45,7 @@ fn model_with(dir: &Path, fixture_name: &str, key: &str, value: serde_json::Valu
         std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
     }
     let cp = to.join("config.json");
-    let mut v: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&cp).unwrap()).unwrap();
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&cp).unwrap()).unwrap();
     v[key] = value;
     std::fs::write(&cp, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
     to.to_str().unwrap().to_string()
@@ -56,14 +60,36 @@ fn syntax_train_needs_an_epoch() {
     let out = d.path().join("m.bin");
     for which in ["tagger", "parser"] {
         let l = fails(&[
-            "syntax", "train", which, "--train", s(&c), "--dev", s(&c), "--out", s(&out),
-            "--epochs", "0",
+            "syntax",
+            "train",
+            which,
+            "--train",
+            s(&c),
+            "--dev",
+            s(&c),
+            "--out",
+            s(&out),
+            "--epochs",
+            "0",
         ]);
         assert!(l.contains("--epochs must be at least 1"), "{l}");
     }
     let l = fails(&[
-        "syntax", "train", "parser", "--train", s(&c), "--dev", s(&c), "--out", s(&out),
-        "--epochs", "1", "--folds", "2", "--fold-epochs", "0",
+        "syntax",
+        "train",
+        "parser",
+        "--train",
+        s(&c),
+        "--dev",
+        s(&c),
+        "--out",
+        s(&out),
+        "--epochs",
+        "1",
+        "--folds",
+        "2",
+        "--fold-epochs",
+        "0",
     ]);
     assert!(l.contains("--fold-epochs must be at least 1"), "{l}");
     assert!(!out.exists());
@@ -103,7 +129,10 @@ fn train_rejects_impossible_model_shapes() {
         assert!(l.ends_with(&format!("{flag} must be at least 1")), "{l}");
     }
     let l = run(&["--n-embd", "100", "--n-head", "7"]);
-    assert!(l.contains("--n-head 7 heads do not divide n_embd 100"), "{l}");
+    assert!(
+        l.contains("--n-head 7 heads do not divide n_embd 100"),
+        "{l}"
+    );
     // nothing was written
     assert!(!out.exists());
 }
@@ -113,15 +142,40 @@ fn gpt2_config_with_zero_heads_names_file_and_field() {
     let d = tempfile::tempdir().unwrap();
     let m = model_with(d.path(), "gpt2", "n_head", serde_json::json!(0));
     let cfg = format!("{m}/config.json");
-    let l = fails(&["plan", "--model", &m, "--objects", "cup", "--command", "wash it"]);
+    let l = fails(&[
+        "plan",
+        "--model",
+        &m,
+        "--objects",
+        "cup",
+        "--command",
+        "wash it",
+    ]);
     assert!(l.contains(&cfg) && l.contains("field `n_head`"), "{l}");
     let data = write(d.path(), "data.jsonl", b"{}\n");
     let out = d.path().join("run");
-    let l = fails(&["train", "--init", &m, "--data", s(&data), "--out", s(&out), "-q"]);
+    let l = fails(&[
+        "train",
+        "--init",
+        &m,
+        "--data",
+        s(&data),
+        "--out",
+        s(&out),
+        "-q",
+    ]);
     assert!(l.contains(&cfg) && l.contains("field `n_head`"), "{l}");
     // heads that do not divide the width
     let m = model_with(d.path(), "gpt2", "n_head", serde_json::json!(5));
-    let l = fails(&["plan", "--model", &m, "--objects", "cup", "--command", "wash it"]);
+    let l = fails(&[
+        "plan",
+        "--model",
+        &m,
+        "--objects",
+        "cup",
+        "--command",
+        "wash it",
+    ]);
     assert!(
         l.contains("field `n_head`") && l.contains("5 heads do not divide n_embd 32"),
         "{l}"
@@ -153,10 +207,24 @@ fn bert_config_with_too_few_positions_names_file_and_field() {
 fn world_generate_bounds_n() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("w");
-    let l = fails(&["world", "generate", "--n", "18446744073709551615", "--out", s(&out)]);
+    let l = fails(&[
+        "world",
+        "generate",
+        "--n",
+        "18446744073709551615",
+        "--out",
+        s(&out),
+    ]);
     assert!(l.contains("--n must be at most"), "{l}");
     let l = fails(&[
-        "world", "generate", "--n", "100", "--dev", "18446744073709551615", "--out", s(&out),
+        "world",
+        "generate",
+        "--n",
+        "100",
+        "--dev",
+        "18446744073709551615",
+        "--out",
+        s(&out),
     ]);
     assert!(l.contains("--n plus --dev must be at most"), "{l}");
     assert!(!out.exists());
@@ -178,7 +246,11 @@ fn max_record_bytes_bounds_every_format() {
         assert!(l.contains("--max-record-bytes"), "{l}");
         // and within the limit the same file is read
         let ok = corplex(&["analyze", "-q", "--json", spec]);
-        assert!(ok.status.success(), "{spec}: {}", String::from_utf8_lossy(&ok.stderr));
+        assert!(
+            ok.status.success(),
+            "{spec}: {}",
+            String::from_utf8_lossy(&ok.stderr)
+        );
     };
     // a JSON array: the element, by number
     let arr = write(
@@ -224,8 +296,19 @@ fn max_record_bytes_bounds_every_format() {
         .unwrap();
     check(s(&pq), &[s(&pq), "record 2", "field `text`"]);
     // with --skip-bad the Parquet cell is skipped and reported
-    let out = corplex(&["analyze", "--json", "--skip-bad", s(&pq), "--max-record-bytes", "100"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = corplex(&[
+        "analyze",
+        "--json",
+        "--skip-bad",
+        s(&pq),
+        "--max-record-bytes",
+        "100",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["corpora"][0]["items"], 1);
     assert_eq!(v["corpora"][0]["skipped"], 1);

@@ -70,9 +70,8 @@ fn polars_err(loc: &Location, e: PolarsError) -> Error {
 /// A polars error on a CSV file: the record whose quoting is malformed
 /// when there is one (polars does not say which), else polars' message.
 fn csv_err(path: &Path, loc: &Location, e: PolarsError) -> Error {
-    let scan = open_file(path).and_then(|f| {
-        check_csv_records(std::io::BufReader::new(f), loc, usize::MAX, true)
-    });
+    let scan = open_file(path)
+        .and_then(|f| check_csv_records(std::io::BufReader::new(f), loc, usize::MAX, true));
     match scan {
         Err(located @ Error::Input { .. }) => located,
         _ => polars_err(loc, e),

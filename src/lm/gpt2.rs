@@ -80,7 +80,7 @@ impl Config {
         if let Some((name, _)) = sizes.iter().find(|(_, v)| *v == 0) {
             return Some((*name, "must be at least 1".into()));
         }
-        if self.n_embd % self.n_head != 0 {
+        if !self.n_embd.is_multiple_of(self.n_head) {
             return Some((
                 "n_head",
                 format!("{} heads do not divide n_embd {}", self.n_head, self.n_embd),

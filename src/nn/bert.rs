@@ -68,7 +68,7 @@ impl BertConfig {
                 "must be at least 2 ([CLS] and [SEP])".into(),
             ));
         }
-        if self.hidden_size % self.num_attention_heads != 0 {
+        if !self.hidden_size.is_multiple_of(self.num_attention_heads) {
             return Some((
                 "num_attention_heads",
                 format!(

@@ -143,13 +143,14 @@ fn long_items_parse_in_linear_time_and_conllu_bom_is_read() {
     // times. The best of a few runs of each, interleaved, keeps the load of
     // the machine out of the ratio; the bound (24) leaves a factor 3 of
     // noise and is still far below quadratic.
-    let pipe = corplex::syntax::Pipeline::global().unwrap();
+    let pipe =
+        corplex::syntax::Pipeline::cached(&corplex::syntax::PipelineChoice::Perceptron).unwrap();
     let time = |n: usize| {
         let mut doc = corplex::doc::Doc::new("x1 ".repeat(n));
         assert_eq!(doc.sents.len(), 1, "one sentence of {n} tokens");
         assert_eq!(doc.tokens.len(), n);
         let t = std::time::Instant::now();
-        pipe.annotate(&mut doc);
+        pipe.annotate(&mut doc).unwrap();
         let secs = t.elapsed().as_secs_f64();
         let syn = doc.syntax.as_ref().unwrap();
         assert_eq!(syn.heads.len(), n);

@@ -199,8 +199,8 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             "--peer torch: this build has no `planning` feature".into(),
         ));
         #[cfg(feature = "planning")]
-        crate::lm::bench::run(args.python.as_deref(), args.out.as_deref(), args.repeat)?;
-        return Ok(());
+        return crate::lm::bench::run(args.python.as_deref(), args.out.as_deref(), args.repeat)
+            .map(|_| ());
     }
     let specs = if args.specs.is_empty() {
         default_specs(&data_root(args.data.as_deref()))

@@ -21,6 +21,7 @@ fn one_line(err: &str) -> &str {
 }
 
 #[test]
+#[cfg(feature = "tables")] // TSV/CSV
 fn tsv_bad_lines_are_named() {
     let d = tempfile::tempdir().unwrap();
     let p = write(
@@ -90,6 +91,7 @@ fn malformed_json_line() {
 }
 
 #[test]
+#[cfg(feature = "tables")] // TSV/CSV
 fn missing_field_lists_keys() {
     let d = tempfile::tempdir().unwrap();
     let p = write(
@@ -216,6 +218,7 @@ fn usage_errors_exit_2() {
 }
 
 #[test]
+#[cfg(feature = "tables")] // TSV/CSV
 fn locations_survive_leading_blank_lines_and_crlf() {
     let d = tempfile::tempdir().unwrap();
     // leading blank lines do not shift the reported line

@@ -11,6 +11,10 @@
 //! binary, which must exit with status 2 and one line naming the file.
 //! The RNG is seeded, so a failure repeats; `CORPLEX_FUZZ_SCALE` (default
 //! 1) multiplies the mutation counts.
+//!
+//! It runs in the full build: the analysis-only build reads the same code
+//! minus the CSV, TSV, Parquet and domain readers.
+#![cfg(all(feature = "tables", feature = "planning"))]
 
 mod common;
 

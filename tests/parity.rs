@@ -60,6 +60,7 @@ fn rt1_bridge_openx_robovqa() {
 }
 
 #[test]
+#[cfg(feature = "tables")] // TSV/CSV
 fn language_table() {
     check(
         "lt_sim",

@@ -58,6 +58,7 @@ fn json_lines_and_arrays() {
 }
 
 #[test]
+#[cfg(feature = "tables")]
 fn csv_tsv_and_parquet() {
     use polars::prelude::*;
     let d = tempfile::tempdir().unwrap();

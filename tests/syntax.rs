@@ -117,6 +117,7 @@ fn lima_depth_and_entropy_match_spacy() {
 }
 
 #[test]
+#[cfg(feature = "tables")] // TSV/CSV
 fn language_table_depth_matches_spacy() {
     let lt = "$S/language_table/sim_instructions_block4.tsv,$S/language_table/sim_instructions_block8.tsv,$S/language_table/sim_instructions_nchoosek.tsv";
     // depth meets ±0.10; the AD entropy is 0.35 bits low (spaCy tags

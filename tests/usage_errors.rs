@@ -30,6 +30,7 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+#[cfg(feature = "transformer")]
 fn fixture(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/lm")
@@ -37,6 +38,7 @@ fn fixture(name: &str) -> std::path::PathBuf {
 }
 
 /// A copy of a fixture model folder with one config field replaced.
+#[cfg(feature = "transformer")]
 fn model_with(dir: &Path, fixture_name: &str, key: &str, value: serde_json::Value) -> String {
     let to = dir.join(fixture_name);
     std::fs::create_dir_all(&to).unwrap();
@@ -110,6 +112,7 @@ fn syntax_train_needs_an_epoch() {
 }
 
 #[test]
+#[cfg(feature = "planning")]
 fn train_rejects_impossible_model_shapes() {
     let d = tempfile::tempdir().unwrap();
     let data = write(d.path(), "data.jsonl", b"{}\n");
@@ -138,6 +141,7 @@ fn train_rejects_impossible_model_shapes() {
 }
 
 #[test]
+#[cfg(feature = "planning")]
 fn gpt2_config_with_zero_heads_names_file_and_field() {
     let d = tempfile::tempdir().unwrap();
     let m = model_with(d.path(), "gpt2", "n_head", serde_json::json!(0));
@@ -186,6 +190,7 @@ fn gpt2_config_with_zero_heads_names_file_and_field() {
 }
 
 #[test]
+#[cfg(feature = "transformer")]
 fn bert_config_with_too_few_positions_names_file_and_field() {
     let d = tempfile::tempdir().unwrap();
     let text = write(d.path(), "t.txt", b"The robot picks up the block.\n");
@@ -204,6 +209,7 @@ fn bert_config_with_too_few_positions_names_file_and_field() {
 }
 
 #[test]
+#[cfg(feature = "planning")]
 fn world_generate_bounds_n() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("w");
@@ -280,36 +286,40 @@ fn max_record_bytes_bounds_every_format() {
         format!("{{\"high_instructions\": [\"{long}\"], \"steps\": []}}").as_bytes(),
     );
     check(s(&cost), &[s(&cost), "document"]);
-    // CSV: the record (a quoted line break inside) by line and number
-    let csv = write(
-        d.path(),
-        "t.csv",
-        format!("id,text\n1,\"first\nrow\"\n2,\"{long}\"\n").as_bytes(),
-    );
-    check(s(&csv), &[&format!("{}:4: record 2", csv.display())]);
-    // Parquet: the cell, by row
-    use polars::prelude::*;
-    let mut df = df!("text" => ["short", long.as_str()]).unwrap();
-    let pq = d.path().join("t.parquet");
-    ParquetWriter::new(std::fs::File::create(&pq).unwrap())
-        .finish(&mut df)
-        .unwrap();
-    check(s(&pq), &[s(&pq), "record 2", "field `text`"]);
-    // with --skip-bad the Parquet cell is skipped and reported
-    let out = corplex(&[
-        "analyze",
-        "--json",
-        "--skip-bad",
-        s(&pq),
-        "--max-record-bytes",
-        "100",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["corpora"][0]["items"], 1);
-    assert_eq!(v["corpora"][0]["skipped"], 1);
+    // the columnar readers exist with the `tables` feature
+    #[cfg(feature = "tables")]
+    {
+        // CSV: the record (a quoted line break inside) by line and number
+        let csv = write(
+            d.path(),
+            "t.csv",
+            format!("id,text\n1,\"first\nrow\"\n2,\"{long}\"\n").as_bytes(),
+        );
+        check(s(&csv), &[&format!("{}:4: record 2", csv.display())]);
+        // Parquet: the cell, by row
+        use polars::prelude::*;
+        let mut df = df!("text" => ["short", long.as_str()]).unwrap();
+        let pq = d.path().join("t.parquet");
+        ParquetWriter::new(std::fs::File::create(&pq).unwrap())
+            .finish(&mut df)
+            .unwrap();
+        check(s(&pq), &[s(&pq), "record 2", "field `text`"]);
+        // with --skip-bad the Parquet cell is skipped and reported
+        let out = corplex(&[
+            "analyze",
+            "--json",
+            "--skip-bad",
+            s(&pq),
+            "--max-record-bytes",
+            "100",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["corpora"][0]["items"], 1);
+        assert_eq!(v["corpora"][0]["skipped"], 1);
+    }
 }

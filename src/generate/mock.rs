@@ -103,28 +103,6 @@ pub fn completion_json(request: &Value, content: &str, finish: &str, n: usize) -
     })
 }
 
-/// Let accepted sockets inherit `TCP_NODELAY` (Linux copies it from the
-/// listening socket), so that a response written in two pieces is not held
-/// back for the client's delayed ACK.
-#[cfg(unix)]
-fn set_nodelay(listener: &TcpListener) {
-    use std::os::fd::AsRawFd;
-    let one: libc::c_int = 1;
-    // SAFETY: the descriptor is the listener's, open for the whole call; the
-    // option value points to a live c_int whose size is the one passed.
-    let _ = unsafe {
-        libc::setsockopt(
-            listener.as_raw_fd(),
-            libc::IPPROTO_TCP,
-            libc::TCP_NODELAY,
-            (&one as *const libc::c_int).cast(),
-            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-        )
-    };
-}
-
-#[cfg(not(unix))]
-fn set_nodelay(_: &TcpListener) {}
 
 fn header(k: &str, v: &str) -> Option<tiny_http::Header> {
     tiny_http::Header::from_bytes(k.as_bytes(), v.as_bytes()).ok()
@@ -203,7 +181,7 @@ impl MockServer {
     {
         let listener = TcpListener::bind("127.0.0.1:0")?;
         let addr = listener.local_addr()?;
-        set_nodelay(&listener);
+        crate::serve::set_nodelay(&listener);
         let http =
             tiny_http::Server::from_listener(listener, None).map_err(std::io::Error::other)?;
         let stop = Arc::new(AtomicBool::new(false));

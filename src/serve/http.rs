@@ -98,7 +98,7 @@ const DRAIN_CAP: usize = 16 << 20;
 /// over its 1 KiB buffer in two writes, which Nagle's algorithm would hold
 /// back for the client's delayed ACK.
 #[cfg(unix)]
-fn set_nodelay(listener: &TcpListener) {
+pub fn set_nodelay(listener: &TcpListener) {
     use std::os::fd::AsRawFd;
     let one: libc::c_int = 1;
     // SAFETY: the descriptor is the listener's, open for the whole call; the
@@ -114,8 +114,9 @@ fn set_nodelay(listener: &TcpListener) {
     };
 }
 
+/// Let accepted sockets inherit `TCP_NODELAY` (not on this platform).
 #[cfg(not(unix))]
-fn set_nodelay(_: &TcpListener) {}
+pub fn set_nodelay(_: &TcpListener) {}
 
 impl Server {
     /// Bind and start the dispatcher and the batcher.

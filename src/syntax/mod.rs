@@ -116,6 +116,7 @@ impl std::str::FromStr for PipelineChoice {
 }
 
 /// PTB spellings that BERT POS checkpoints use differently from EWT.
+#[cfg(feature = "transformer")]
 fn xpos_alias(label: &str) -> &str {
     match label {
         "(" => "-LRB-",

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::error::Result;
 use crate::cli::analyze::ReadArgs;
+use crate::error::Result;
 use crate::report::compare::CompareConfig;
 use crate::report::ReportConfig;
 
@@ -85,7 +85,9 @@ impl CompareArgs {
     /// The comparison's configuration (the tagger and reader flags checked).
     pub fn to_config(&self) -> Result<CompareConfig> {
         if self.bootstrap == 0 {
-            return Err(crate::error::Error::Usage("--bootstrap must be at least 1".into()));
+            return Err(crate::error::Error::Usage(
+                "--bootstrap must be at least 1".into(),
+            ));
         }
         Ok(CompareConfig {
             spec: self.spec.clone(),

@@ -103,7 +103,6 @@ pub fn completion_json(request: &Value, content: &str, finish: &str, n: usize) -
     })
 }
 
-
 fn header(k: &str, v: &str) -> Option<tiny_http::Header> {
     tiny_http::Header::from_bytes(k.as_bytes(), v.as_bytes()).ok()
 }

@@ -192,7 +192,12 @@ fn find_cycle(g: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
 
 fn render(g: &BTreeMap<String, BTreeSet<String>>) -> String {
     g.iter()
-        .map(|(a, bs)| format!("{a} -> {}", bs.iter().cloned().collect::<Vec<_>>().join(" ")))
+        .map(|(a, bs)| {
+            format!(
+                "{a} -> {}",
+                bs.iter().cloned().collect::<Vec<_>>().join(" ")
+            )
+        })
         .collect::<Vec<_>>()
         .join("\n")
 }

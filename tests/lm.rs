@@ -345,6 +345,15 @@ fn trains_plans_and_resumes_after_sigkill() {
         std::fs::read(b.join("model.safetensors")).unwrap(),
         "resumed weights differ"
     );
+    // The resumed run kept the saved config, its resolved warmup included.
+    let saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(b.join("train_config.json")).unwrap()).unwrap();
+    assert_eq!(saved["warmup_steps"], 3);
+    assert_eq!(saved["warmup_resolved"], 3);
+    assert_eq!(
+        std::fs::read(a.join("train_config.json")).unwrap(),
+        std::fs::read(b.join("train_config.json")).unwrap()
+    );
     // A second run into the same folder without --resume is refused.
     let again = common::corplex(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(again.status.code(), Some(2));
@@ -450,6 +459,76 @@ fn trains_plans_and_resumes_after_sigkill() {
             }
         }
     }
+}
+
+/// The learning rates of metrics.csv, one per optimizer step.
+fn lrs(dir: &Path) -> Vec<f64> {
+    curve(dir)[1..]
+        .iter()
+        .map(|l| l.split(',').nth(4).unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn warmup_is_a_share_of_the_runs_steps_unless_given() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tiny_dataset(tmp.path(), 96);
+    // SMALL without its --warmup-steps
+    let args = |out: &Path, extra: &[&str]| {
+        let mut a = train_cmd(&data, out, extra);
+        let i = a.iter().position(|s| s == "--warmup-steps").unwrap();
+        a.drain(i..i + 2);
+        a
+    };
+    let config = |out: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(out.join("train_config.json")).unwrap()).unwrap()
+    };
+    // 13 steps at the default ratio 0.1: ⌈1.3⌉ = 2 warmup steps (rounding
+    // up; round() would give 1), so step 2 is at the peak 3e-3
+    let a = tmp.path().join("a");
+    run_ok(&args(&a, &["--max-steps", "13"]));
+    let c = config(&a);
+    assert_eq!(c["warmup_ratio"], 0.1);
+    assert_eq!(c["warmup_steps"], serde_json::Value::Null);
+    assert_eq!(c["warmup_resolved"], 2);
+    let lr = lrs(&a);
+    assert_eq!(lr.len(), 13);
+    assert!((lr[0] - 1.5e-3).abs() < 1e-9, "{lr:?}");
+    assert!((lr[1] - 3e-3).abs() < 1e-9, "{lr:?}");
+    assert!(lr[2] < lr[1] && lr[12] > 0.0, "{lr:?}");
+    // another ratio
+    let b = tmp.path().join("b");
+    run_ok(&args(&b, &["--max-steps", "13", "--warmup-ratio", "0.5"]));
+    assert_eq!(config(&b)["warmup_resolved"], 7);
+    assert!((lrs(&b)[6] - 3e-3).abs() < 1e-9);
+    // --warmup-steps overrides the ratio
+    let o = tmp.path().join("o");
+    run_ok(&args(
+        &o,
+        &[
+            "--max-steps",
+            "13",
+            "--warmup-ratio",
+            "0.5",
+            "--warmup-steps",
+            "4",
+        ],
+    ));
+    let c = config(&o);
+    assert_eq!(
+        (c["warmup_steps"].clone(), c["warmup_resolved"].clone()),
+        (4.into(), 4.into())
+    );
+    let lr = lrs(&o);
+    assert!(
+        (lr[2] - 2.25e-3).abs() < 1e-9 && (lr[3] - 3e-3).abs() < 1e-9,
+        "{lr:?}"
+    );
+    // a ratio outside [0, 1] is a usage error
+    let bad = args(&tmp.path().join("bad"), &["--warmup-ratio", "1.5"]);
+    let out = common::corplex(&bad.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("between 0 and 1"));
 }
 
 #[test]

@@ -48,9 +48,12 @@ pub struct TrainArgs {
     /// Decoupled weight decay on 2-D weights.
     #[arg(long, default_value_t = 0.0)]
     pub weight_decay: f64,
-    /// Linear warmup steps.
-    #[arg(long, default_value_t = 100)]
-    pub warmup_steps: usize,
+    /// Linear warmup as a share of the run's optimizer steps, rounded up.
+    #[arg(long, default_value_t = 0.1, value_name = "R", value_parser = unit_ratio)]
+    pub warmup_ratio: f64,
+    /// Linear warmup steps (overrides --warmup-ratio).
+    #[arg(long, value_name = "N")]
+    pub warmup_steps: Option<usize>,
     /// Gradient-norm clip (0 = off).
     #[arg(long, default_value_t = 1.0)]
     pub clip: f64,
@@ -99,6 +102,16 @@ pub struct TrainArgs {
     pub quiet: bool,
 }
 
+/// A number in [0, 1].
+fn unit_ratio(s: &str) -> std::result::Result<f64, String> {
+    let r: f64 = s.parse().map_err(|e| format!("`{s}`: {e}"))?;
+    if (0.0..=1.0).contains(&r) {
+        Ok(r)
+    } else {
+        Err(format!("`{s}` is not between 0 and 1"))
+    }
+}
+
 impl From<&TrainArgs> for TrainConfig {
     /// The run's hyperparameters.
     fn from(a: &TrainArgs) -> Self {
@@ -122,6 +135,7 @@ impl From<&TrainArgs> for TrainConfig {
             lr: a.lr,
             eps: a.eps,
             weight_decay: a.weight_decay,
+            warmup_ratio: a.warmup_ratio,
             warmup_steps: a.warmup_steps,
             clip: a.clip,
             max_len: a.max_len,

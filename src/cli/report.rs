@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::error::Result;
 use crate::cli::analyze::ReadArgs;
+use crate::error::Result;
 use crate::report::compare::CompareConfig;
 use crate::report::ReportConfig;
 
@@ -69,6 +69,10 @@ pub struct CompareArgs {
     /// Bootstrap seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Sample size N of `types_at_n`, the expected word types in N random
+    /// word tokens (lowered to the smallest corpus's word tokens).
+    #[arg(long, default_value_t = 1000, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub types_at: u64,
     /// Registry file.
     #[arg(long, value_name = "FILE")]
     pub registry: Option<PathBuf>,
@@ -85,7 +89,9 @@ impl CompareArgs {
     /// The comparison's configuration (the tagger and reader flags checked).
     pub fn to_config(&self) -> Result<CompareConfig> {
         if self.bootstrap == 0 {
-            return Err(crate::error::Error::Usage("--bootstrap must be at least 1".into()));
+            return Err(crate::error::Error::Usage(
+                "--bootstrap must be at least 1".into(),
+            ));
         }
         Ok(CompareConfig {
             spec: self.spec.clone(),
@@ -95,6 +101,7 @@ impl CompareArgs {
             out: self.out.clone(),
             bootstrap: self.bootstrap,
             seed: self.seed,
+            types_at: self.types_at,
             registry: self.registry.clone(),
             pipeline: self.tagger.parse()?,
             read: self.read.options()?,

@@ -8,10 +8,10 @@ use std::time::Duration;
 use clap::Args;
 use serde_json::json;
 
-use crate::serve::{load, resolve_url, ServeConfig, Server};
 use crate::cost::prompt_text;
 use crate::error::{Error, Result};
 use crate::lm::Generator;
+use crate::serve::{load, resolve_url, ServeConfig, Server};
 
 /// `corplex serve`
 #[derive(Debug, Args)]

@@ -63,8 +63,17 @@ pub struct TrainConfig {
     pub eps: f64,
     /// Decoupled weight decay (2-D weights only).
     pub weight_decay: f64,
-    /// Linear warmup steps.
-    pub warmup_steps: usize,
+    /// Linear warmup as a share of the run's optimizer steps (used unless
+    /// `warmup_steps` is given).
+    #[serde(default = "default_warmup_ratio")]
+    pub warmup_ratio: f64,
+    /// Linear warmup steps; overrides `warmup_ratio` when given.
+    pub warmup_steps: Option<usize>,
+    /// The warmup the schedule uses, resolved by [`train`] once the run's
+    /// total is known ([`resolve_warmup`]) and saved; a resumed run keeps
+    /// the saved one. Ignored as an input.
+    #[serde(default)]
+    pub warmup_resolved: Option<usize>,
     /// Global gradient-norm clip (0 = off).
     pub clip: f64,
     /// Longest example in tokens (truncated beyond).
@@ -88,6 +97,19 @@ fn one() -> usize {
     1
 }
 
+fn default_warmup_ratio() -> f64 {
+    0.1
+}
+
+/// Warmup steps of a run of `total` optimizer steps: `steps` when given,
+/// else ⌈`ratio` × `total`⌉ (Hugging Face's `warmup_ratio` rounding), at
+/// most `total`.
+pub fn resolve_warmup(steps: Option<usize>, ratio: f64, total: usize) -> usize {
+    steps
+        .unwrap_or_else(|| (ratio.clamp(0.0, 1.0) * total as f64).ceil() as usize)
+        .min(total)
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
@@ -108,7 +130,9 @@ impl Default for TrainConfig {
             beta2: 0.999,
             eps: 1e-8,
             weight_decay: 0.0,
-            warmup_steps: 100,
+            warmup_ratio: 0.1,
+            warmup_steps: None,
+            warmup_resolved: None,
             clip: 1.0,
             max_len: 256,
             loss: LossOn::All,
@@ -309,9 +333,12 @@ pub fn train(
     // Shards: the saved number on resume, else one per core.
     cfg.shards = resolve_shards(&cfg, out, resume, rayon::current_num_threads())?;
     let shards = Shards::new(cfg.shards).map_err(cerr)?;
+    cfg.warmup_resolved = None;
     // Tokenizer and model shape: fixed at the start of a run, reread on resume.
     let (tok, config, mut weights) = if resuming {
         let saved: TrainConfig = crate::io::read_json(&out.join("train_config.json"))?;
+        // the resolved warmup is the saved run's
+        cfg.warmup_resolved = saved.warmup_resolved;
         if saved != cfg {
             return Err(Error::Usage(format!(
                 "--resume with different settings than the run in {} (see its train_config.json)",
@@ -329,7 +356,6 @@ pub fn train(
             &out.join(crate::lm::sample::OBJECTS_FILE),
             &object_vocabulary(ds),
         )?;
-        crate::io::write_json(&out.join("train_config.json"), &cfg)?;
         (tok, config, Some(weights))
     };
     let max_len = cfg.max_len.min(config.n_positions);
@@ -342,6 +368,17 @@ pub fn train(
     if let Some(m) = cfg.max_steps {
         total = total.min(m);
     }
+    let warmup = match cfg.warmup_resolved {
+        Some(w) => w,
+        None => {
+            let w = resolve_warmup(cfg.warmup_steps, cfg.warmup_ratio, total);
+            cfg.warmup_resolved = Some(w);
+            // a fresh run's config, with its resolved warmup (a resumed
+            // run of an older version gets it added)
+            crate::io::write_json(&out.join("train_config.json"), &cfg)?;
+            w
+        }
+    };
 
     // Parameters as Vars, in the config's fixed order.
     let mut state = RunState {
@@ -389,12 +426,13 @@ pub fn train(
     )?;
     if !quiet {
         eprintln!(
-            "corplex: {} parameters, vocab {}, {} train / {} validation examples, {} steps",
+            "corplex: {} parameters, vocab {}, {} train / {} validation examples, {} steps ({} warmup)",
             config.n_params(),
             config.vocab_size,
             train_idx.len(),
             val_idx.len(),
-            total
+            total,
+            warmup
         );
     }
     let bar = crate::lm::progress(total as u64, quiet);
@@ -446,7 +484,7 @@ pub fn train(
             } else {
                 1.0
             };
-            let lr = lr_at(state.step, cfg.lr, cfg.warmup_steps, total);
+            let lr = lr_at(state.step, cfg.lr, warmup, total);
             opt.step_scaled(&params, &grads, lr, scale).map_err(cerr)?;
             state.step += 1;
             bi = group_end;

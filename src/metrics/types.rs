@@ -110,6 +110,50 @@ impl Types {
     }
 }
 
+/// Rarefied type count: the expected number of distinct types in a sample
+/// of `n` tokens drawn without replacement from a corpus whose types have
+/// the token counts `counts` (Hurlbert's rarefaction, the exact
+/// hypergeometric formula E = Σᵢ 1 − C(T − nᵢ, n) / C(T, n), T = Σ nᵢ).
+///
+/// Corpora of different sizes are compared at the same `n`: a plain type
+/// count grows with corpus size. Each ratio is computed as the stable
+/// product Π_{j<k} (T − m − j) / (T − j), k = min(nᵢ, n), m = max(nᵢ, n)
+/// (the two forms are equal), which is exactly 0 when the type cannot be
+/// missed; types of equal count are computed once. `n ≥ T` gives the
+/// plain type count; `n = 0` gives 0.
+pub fn types_at_n(counts: impl IntoIterator<Item = u64>, n: u64) -> f64 {
+    let mut by_count: std::collections::BTreeMap<u64, u64> = Default::default();
+    for c in counts.into_iter().filter(|&c| c > 0) {
+        *by_count.entry(c).or_default() += 1;
+    }
+    let total: u64 = by_count.iter().map(|(c, k)| c * k).sum();
+    let n = n.min(total);
+    if n == 0 {
+        return 0.0;
+    }
+    let t = total as f64;
+    by_count
+        .iter()
+        .map(|(&c, &types)| {
+            let (k, m) = (c.min(n), c.max(n));
+            let mut absent = 1.0f64;
+            for j in 0..k {
+                if total < m + j + 1 {
+                    // T − m − j ≤ 0: every sample holds this type
+                    absent = 0.0;
+                    break;
+                }
+                absent *= (t - (m + j) as f64) / (t - j as f64);
+                if absent < 1e-300 {
+                    absent = 0.0;
+                    break;
+                }
+            }
+            types as f64 * (1.0 - absent)
+        })
+        .sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,5 +188,45 @@ mod tests {
         assert_eq!((ba.raw_len(), ba.lower_len()), (8, 6));
         assert_eq!(ab.raw, ba.raw);
         assert_eq!(ab.lower, ba.lower);
+    }
+
+    /// Brute force: the mean number of distinct types over every
+    /// `n`-subset of the token positions.
+    fn brute(tokens: &[u32], n: usize) -> f64 {
+        let t = tokens.len();
+        let (mut sum, mut subsets) = (0.0, 0u64);
+        for mask in 0u32..(1 << t) {
+            if mask.count_ones() as usize != n {
+                continue;
+            }
+            let seen: std::collections::BTreeSet<u32> = (0..t)
+                .filter(|i| mask & (1 << i) != 0)
+                .map(|i| tokens[i])
+                .collect();
+            sum += seen.len() as f64;
+            subsets += 1;
+        }
+        sum / subsets as f64
+    }
+
+    #[test]
+    fn types_at_n_is_rarefaction() {
+        // 12 tokens of 5 types: counts 5, 3, 2, 1, 1
+        let tokens = [0, 0, 0, 0, 0, 1, 1, 1, 2, 2, 3, 4];
+        let counts = [5u64, 3, 2, 1, 1];
+        for n in 0..=tokens.len() {
+            let got = types_at_n(counts, n as u64);
+            let want = brute(&tokens, n);
+            assert!((got - want).abs() < 1e-12, "n = {n}: {got} vs {want}");
+            assert!(got <= counts.len() as f64);
+        }
+        // n = T (or more): the plain type count, exactly
+        assert_eq!(types_at_n(counts, 12), 5.0);
+        assert_eq!(types_at_n(counts, 1000), 5.0);
+        // one token: one type
+        assert!((types_at_n(counts, 1) - 1.0).abs() < 1e-12);
+        // large counts stay finite and bounded
+        let big = types_at_n([1_000_000u64, 3, 1], 1000);
+        assert!(big > 1.0 && big < 3.0, "{big}");
     }
 }

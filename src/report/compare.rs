@@ -1,11 +1,23 @@
 //! `corplex compare`: a new dataset beside the reference corpora, with what
-//! the usual tools do not give — 95% bootstrap intervals per metric
-//! (items resampled, seeded; percentile intervals — for type counts and
-//! entropies they describe the resampled statistic, biased low because
-//! resamples lose rare types), a Mann–Whitney U test of the depth
+//! the usual tools do not give — 95% bootstrap intervals (items resampled,
+//! seeded) where resampling items estimates something meaningful, type
+//! counts compared at equal size, a Mann–Whitney U test of the depth
 //! distributions with its effect size, and the share of the new corpus's
 //! tokens unseen in each reference. A reference whose raw data is absent is
 //! read from its profile (point values, no interval).
+//!
+//! Intervals: Flesch–Kincaid, depth mean and variance and the three
+//! entropies get a bias-corrected percentile interval
+//! ([`bc_interval`]), which contains its estimate; where the estimate
+//! still falls outside (every resample on one side) the value is printed
+//! bare. The type count `types` is size-dependent and resampling can only
+//! lose types, so it is a plain count with no interval; `types_at_n` is
+//! the comparable figure: the expected number of (lowercased) word types
+//! in N random word tokens — the tokens `types` counts, punctuation
+//! excluded — by exact rarefaction ([`types_at_n`]), with the same N for
+//! every corpus (`--types-at`, default 1,000, lowered to the smallest
+//! corpus's word tokens). A profile holds no type frequencies, so a
+//! profile reference has no `types_at_n`.
 //!
 //! Each corpus is read and analysed by `analyze`'s pipeline
 //! ([`analyze_spec_items`]), which keeps only each item's compact
@@ -24,11 +36,11 @@ use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
 use crate::metrics::items::ItemTable;
-use crate::metrics::types::lower_key;
+use crate::metrics::types::{lower_key, types_at_n};
 use crate::metrics::Summary;
 use crate::report::profile::Profile;
 use crate::report::registry::{default_path, Registry};
-use crate::report::stats::{bootstrap_ci, mann_whitney, MannWhitney};
+use crate::report::stats::{bc_interval, bootstrap_replicates, mann_whitney, MannWhitney};
 use crate::report::tables::Row;
 
 /// What `corplex compare` compares, and how.
@@ -48,6 +60,9 @@ pub struct CompareConfig {
     pub bootstrap: u64,
     /// Bootstrap seed.
     pub seed: u64,
+    /// Sample size of `types_at_n` in word tokens (at least 1; lowered to
+    /// the smallest corpus's word tokens).
+    pub types_at: u64,
     /// Registry file.
     pub registry: Option<PathBuf>,
     /// The syntax pipeline.
@@ -76,25 +91,35 @@ fn collect_items(
     Ok((table, r.summary))
 }
 
-const METRICS: [&str; 7] = [
+const METRICS: [&str; 8] = [
     "kincaid",
     "depth_mean",
     "depth_var",
     "types",
+    "types_at_n",
     "entropy_nn",
     "entropy_vb",
     "entropy_ad",
 ];
 
-/// Metric `metric` of [`METRICS`] on the multiset of items `w`, by the
-/// accumulators' formulas.
+/// Index in [`METRICS`] of `types_at_n`, filled in once every corpus is read.
+const TYPES_AT_N: usize = 4;
+
+/// Whether metric `metric` of [`METRICS`] gets a bootstrap interval (all
+/// but the type counts).
+fn bootstrapped(metric: usize) -> bool {
+    !matches!(metric, 3 | TYPES_AT_N)
+}
+
+/// Bootstrapped metric `metric` of [`METRICS`] on the multiset of items
+/// `w`, by the accumulators' formulas (NaN for the others).
 fn stat(it: &ItemTable, st: &Settings, metric: usize, w: &[u32], scratch: &mut Vec<u64>) -> f64 {
     match metric {
         0 => it.kincaid(w),
         1 => it.depth_mean_var(w).0,
         2 => it.depth_mean_var(w).1,
-        3 => it.types(w, scratch) as f64,
-        _ => it.entropy(metric - 4, w, st.entropy_base, st.entropy_norm, scratch),
+        5..=7 => it.entropy(metric - 5, w, st.entropy_base, st.entropy_norm, scratch),
+        _ => f64::NAN,
     }
 }
 
@@ -107,7 +132,8 @@ pub struct Compared {
     pub label: String,
     /// `raw` or `profile`.
     pub source: String,
-    /// Metric → (value, 95% interval).
+    /// Metric → (value, 95% interval; none where the metric has none,
+    /// see the module notes). A value absent from a profile is `null`.
     pub metrics: BTreeMap<String, (f64, Option<(f64, f64)>)>,
     /// Depth distribution vs the new corpus (references only).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -119,12 +145,14 @@ pub struct Compared {
     summary: Option<Summary>,
 }
 
-fn metric_values(s: &Summary) -> [Option<f64>; 7] {
+fn metric_values(s: &Summary) -> [Option<f64>; 8] {
     [
         s.kincaid,
         s.depth_mean,
         s.depth_var,
         s.types.map(|t| t as f64),
+        // filled in later from the type frequencies
+        None,
         s.entropy_nn,
         s.entropy_vb,
         s.entropy_ad,
@@ -146,16 +174,17 @@ fn with_ci(
         .into_par_iter()
         .map(|m| {
             let mut scratch = Vec::new();
-            // percentile interval; for types and entropies it describes the
-            // resampled statistic, which is biased low (resamples lose rare
-            // types), so it can lie below the full-corpus value
-            let ci = bootstrap_ci(n, b, seed.wrapping_add(m as u64), |c| {
-                stat(it, settings, m, c, &mut scratch)
-            });
-            (
-                METRICS[m].to_string(),
-                (vals[m].unwrap_or(f64::NAN), Some(ci)),
-            )
+            let v = vals[m].unwrap_or(f64::NAN);
+            // a bias-corrected interval, dropped if it would exclude v
+            let ci = bootstrapped(m)
+                .then(|| {
+                    let reps = bootstrap_replicates(n, b, seed.wrapping_add(m as u64), |c| {
+                        stat(it, settings, m, c, &mut scratch)
+                    });
+                    bc_interval(v, &reps, 0.95)
+                })
+                .flatten();
+            (METRICS[m].to_string(), (v, ci))
         })
         .collect();
     Compared {
@@ -170,7 +199,14 @@ fn with_ci(
 }
 
 fn fmt_cell(metric: &str, v: f64, ci: Option<(f64, f64)>) -> String {
-    let d = if metric == "types" { 0 } else { 2 };
+    let d = match metric {
+        "types" => 0,
+        "types_at_n" => 1,
+        _ => 2,
+    };
+    if v.is_nan() {
+        return "–".into();
+    }
     match ci {
         Some((lo, hi)) => format!("{v:.d$} [{lo:.d$}, {hi:.d$}]"),
         None => format!("{v:.d$}"),
@@ -195,6 +231,9 @@ pub fn run(args: &CompareConfig) -> Result<()> {
     let (new_items, new_sum) = collect_items(&spec, &opts, &settings)?;
     let new_counts = new_items.type_counts();
     let new_total: u64 = new_counts.values().sum();
+    // word-token counts per type of each raw corpus (for `types_at_n`),
+    // in the order of `out`
+    let mut freqs: Vec<Option<Vec<u64>>> = vec![Some(new_counts.values().copied().collect())];
     let new_hist = new_sum.depth_hist.clone().unwrap_or_default();
     let mut out = vec![with_ci(
         &spec.name,
@@ -233,6 +272,7 @@ pub fn run(args: &CompareConfig) -> Result<()> {
                     args.seed,
                 );
                 let hist = s.depth_hist.clone().unwrap_or_default();
+                freqs.push(Some(it.type_counts().into_values().collect()));
                 (c, hist, it.type_keys())
             } else {
                 let path = args.profiles.join(format!("{}.json", e.id));
@@ -263,6 +303,7 @@ pub fn run(args: &CompareConfig) -> Result<()> {
                     summary: Some(s),
                 };
                 let vocab = p.vocabulary.iter().map(|w| lower_key(w)).collect();
+                freqs.push(None);
                 (c, p.depth_hist.clone(), vocab)
             };
         c.depth_test = Some(mann_whitney(&new_hist, &hist));
@@ -278,6 +319,21 @@ pub fn run(args: &CompareConfig) -> Result<()> {
         });
         out.push(c);
     }
+    // types at equal size: the same N for every corpus with type frequencies
+    let types_n = freqs
+        .iter()
+        .flatten()
+        .map(|f| f.iter().sum::<u64>())
+        .fold(args.types_at.max(1), u64::min);
+    for (c, f) in out.iter_mut().zip(&freqs) {
+        let v = f.as_ref().map_or(f64::NAN, |f| {
+            let mut f = f.clone();
+            // the sum's order fixed, so the value is the same on every run
+            f.sort_unstable();
+            types_at_n(f, types_n)
+        });
+        c.metrics.insert(METRICS[TYPES_AT_N].to_string(), (v, None));
+    }
     // terminal table
     let mut t = comfy_table::Table::new();
     t.load_preset(comfy_table::presets::NOTHING);
@@ -285,7 +341,11 @@ pub fn run(args: &CompareConfig) -> Result<()> {
     header.extend(out.iter().map(|c| c.label.clone()));
     t.set_header(header);
     for m in METRICS {
-        let mut row = vec![m.to_string()];
+        let mut row = vec![if m == "types_at_n" {
+            format!("types_at_n (N = {types_n})")
+        } else {
+            m.to_string()
+        }];
         row.extend(out.iter().map(|c| {
             let (v, ci) = c.metrics[m];
             fmt_cell(m, v, ci)
@@ -295,7 +355,7 @@ pub fn run(args: &CompareConfig) -> Result<()> {
     let mut row = vec!["depth vs new: MWU p (r)".to_string(), "–".to_string()];
     row.extend(out.iter().skip(1).map(|c| {
         c.depth_test
-            .map(|d| format!("{:.2e} ({:+.2})", d.p, d.effect_r))
+            .map(|d| format!("{} ({:+.2})", d.p_text(), d.effect_r))
             .unwrap_or_default()
     }));
     t.add_row(row);
@@ -312,6 +372,11 @@ pub fn run(args: &CompareConfig) -> Result<()> {
         for c in &out {
             for m in METRICS {
                 let (v, ci) = c.metrics[m];
+                let v = if v.is_nan() {
+                    String::new()
+                } else {
+                    v.to_string()
+                };
                 let (lo, hi) = ci
                     .map(|(a, b)| (a.to_string(), b.to_string()))
                     .unwrap_or_default();
@@ -319,7 +384,7 @@ pub fn run(args: &CompareConfig) -> Result<()> {
             }
         }
         write_atomic(&dir.join("compare.csv"), csv.as_bytes())?;
-        let json = serde_json::json!({"new": spec.name, "bootstrap": args.bootstrap, "seed": args.seed, "corpora": out});
+        let json = serde_json::json!({"new": spec.name, "bootstrap": args.bootstrap, "seed": args.seed, "types_at_n_tokens": types_n, "corpora": out});
         write_atomic(
             &dir.join("compare.json"),
             (serde_json::to_string_pretty(&json).expect("serializable") + "\n").as_bytes(),

@@ -206,7 +206,7 @@ pub fn write_plots(out: &Path, rows: &[Row]) -> Result<()> {
         .collect();
     plots::depth_boxes(
         &out.join("depth_distribution.png"),
-        "Tree depth per sentence (box: quartiles; whiskers: 1.5 IQR)",
+        "Tree depth per sentence (box: quartiles; whiskers: data within 1.5 IQR)",
         &labels,
         &hists,
     )?;

@@ -35,7 +35,15 @@ fn f(v: Option<f64>, d: usize) -> String {
 /// `complexity.csv`: Kincaid, depth mean, depth variance, #types.
 pub fn complexity_csv(rows: &[Row]) -> String {
     let mut out = CsvText::new();
-    out.row(["id", "label", "group", "kincaid", "depth_mean", "depth_var", "types"]);
+    out.row([
+        "id",
+        "label",
+        "group",
+        "kincaid",
+        "depth_mean",
+        "depth_var",
+        "types",
+    ]);
     for r in rows {
         let s = &r.summary;
         out.row([
@@ -54,7 +62,14 @@ pub fn complexity_csv(rows: &[Row]) -> String {
 /// `pos_entropy.csv`: NN, VB, AD entropies.
 pub fn entropy_csv(rows: &[Row]) -> String {
     let mut out = CsvText::new();
-    out.row(["id", "label", "group", "entropy_nn", "entropy_vb", "entropy_ad"]);
+    out.row([
+        "id",
+        "label",
+        "group",
+        "entropy_nn",
+        "entropy_vb",
+        "entropy_ad",
+    ]);
     for r in rows {
         let s = &r.summary;
         out.row([

@@ -280,7 +280,7 @@ fn compare_metrics(dir: &std::path::Path, id: &str) -> Vec<Estimate> {
     let csv = std::fs::read_to_string(dir.join("compare.csv")).unwrap();
     let mut out = Vec::new();
     for (m, val) in c["metrics"].as_object().unwrap() {
-        let v = val[0].as_f64().unwrap();
+        let v = val[0].as_f64().unwrap_or(f64::NAN);
         let ci = val[1]
             .as_array()
             .map(|a| (a[0].as_f64().unwrap(), a[1].as_f64().unwrap()));
@@ -299,15 +299,121 @@ fn compare_metrics(dir: &std::path::Path, id: &str) -> Vec<Estimate> {
                 "{row}: {x} vs {json}"
             );
         };
-        same(f[3], v);
+        if v.is_nan() {
+            assert_eq!(f[3], "", "{row}");
+        } else {
+            same(f[3], v);
+        }
         if let Some((lo, hi)) = ci {
             same(f[4], lo);
             same(f[5], hi);
         }
         out.push((m.clone(), v, ci));
     }
-    assert_eq!(out.len(), 7);
+    assert_eq!(out.len(), 8);
     out
+}
+
+/// Checks of one raw corpus's `compare` metrics: the type counts have no
+/// interval and `types_at_n` ≤ `types`; every other interval contains its
+/// estimate (a dropped one is allowed); kincaid and depth have one.
+/// Returns (types, types_at_n).
+fn check_intervals(id: &str, metrics: &[Estimate]) -> (f64, f64) {
+    let get = |name: &str| metrics.iter().find(|(m, _, _)| m == name).unwrap();
+    for (m, v, ci) in metrics {
+        assert!(v.is_finite(), "{id} {m}: {v}");
+        match (m.as_str(), ci) {
+            ("types" | "types_at_n", ci) => assert!(ci.is_none(), "{id} {m}: {ci:?}"),
+            (_, Some((lo, hi))) => {
+                assert!(lo <= v && v <= hi, "{id} {m}: {v} not in [{lo}, {hi}]")
+            }
+            ("kincaid" | "depth_mean" | "depth_var", None) => panic!("{id} {m}: no interval"),
+            _ => {}
+        }
+    }
+    let (types, at_n) = (get("types").1, get("types_at_n").1);
+    assert!(
+        at_n > 0.0 && at_n <= types,
+        "{id}: types_at_n {at_n} > types {types}"
+    );
+    (types, at_n)
+}
+
+#[test]
+fn compare_intervals_contain_their_estimates_and_types_are_compared_at_equal_size() {
+    let sh = shared();
+    let corpora = sh.join("corpora");
+    let d = tempfile::tempdir().unwrap();
+    let out_dir = d.path().join("cmp");
+    let refs = ["rt1", "robovqa", "bridge", "cost_samples_steps"];
+    let run = |types_at: &str| {
+        let spec = format!(
+            "{}#instruction",
+            corpora
+                .join("language_table/play_instructions.tsv")
+                .display()
+        );
+        let out = corplex(&[
+            "compare",
+            &spec,
+            "--against",
+            &refs.join(","),
+            "--data",
+            corpora.to_str().unwrap(),
+            "--bootstrap",
+            "100",
+            "--seed",
+            "9",
+            "--types-at",
+            types_at,
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
+                .unwrap();
+        (v, String::from_utf8_lossy(&out.stdout).into_owned())
+    };
+    let (v, table) = run("300");
+    assert_eq!(v["types_at_n_tokens"], 300);
+    assert!(table.contains("types_at_n (N = 300)"), "{table}");
+    // no interval in the table excludes its value
+    let cells = regex::Regex::new(r"(-?[0-9.]+) \[(-?[0-9.]+), (-?[0-9.]+)\]").unwrap();
+    let mut printed = 0;
+    for c in cells.captures_iter(&table) {
+        let x: Vec<f64> = (1..=3).map(|i| c[i].parse().unwrap()).collect();
+        assert!(x[1] <= x[0] && x[0] <= x[2], "{}", &c[0]);
+        printed += 1;
+    }
+    assert!(printed >= 15, "{table}");
+    let ids: Vec<String> = v["corpora"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["id"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(ids.len(), 5);
+    for id in &ids {
+        check_intervals(id, &compare_metrics(&out_dir, id));
+    }
+    // N above every corpus: lowered to the smallest corpus's word tokens,
+    // where that corpus's types_at_n is its type count exactly
+    let (v, _) = run("100000000");
+    let n = v["types_at_n_tokens"].as_u64().unwrap();
+    assert!(n > 300 && n < 100_000_000, "{n}");
+    let mut equal = 0;
+    for id in &ids {
+        let (types, at_n) = check_intervals(id, &compare_metrics(&out_dir, id));
+        if types == at_n {
+            equal += 1;
+        }
+    }
+    assert!(equal >= 1, "no corpus has N = its token count");
 }
 
 #[test]
@@ -404,18 +510,20 @@ citation = "test"
     ] {
         assert_eq!(direct["items"], 193);
         for (m, v, ci) in compare_metrics(&out_dir, id) {
+            if m == "types_at_n" {
+                continue;
+            }
             assert_eq!(
                 v,
                 direct[&m].as_f64().unwrap(),
                 "{id} {m}: compare vs analyze"
             );
-            let (lo, hi) = ci.expect("raw corpora have intervals");
-            assert!(lo <= hi, "{id} {m}: [{lo}, {hi}]");
             if m == "kincaid" || m.starts_with("depth") {
-                assert!(lo <= v && v <= hi, "{id} {m}: {v} not in [{lo}, {hi}]");
+                let (lo, hi) = ci.expect("kincaid and depth have intervals");
                 assert!(lo < hi, "{id} {m}: a degenerate interval");
             }
         }
+        check_intervals(id, &compare_metrics(&out_dir, id));
     }
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
@@ -473,4 +581,69 @@ fn report_without_any_corpus_is_an_error() {
         err.contains("Lima (lima) is registered but absent"),
         "{err}"
     );
+}
+
+#[test]
+fn depth_box_whiskers_are_observed_depths_within_the_fences() {
+    use corplex::report::plots::depth_boxes;
+    use corplex::report::profile::Profile;
+    let profiles = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/reports/profiles"));
+    let mut labels = Vec::new();
+    let mut hists = Vec::new();
+    for entry in std::fs::read_dir(profiles).unwrap() {
+        let p = Profile::load(&entry.unwrap().path()).unwrap();
+        labels.push(p.id.clone());
+        hists.push(p.depth_hist.clone());
+    }
+    labels.sort();
+    hists.clear();
+    for id in &labels {
+        hists.push(
+            Profile::load(&profiles.join(format!("{id}.json")))
+                .unwrap()
+                .depth_hist,
+        );
+    }
+    for id in ["lima", "robovqa", "cost_samples_steps"] {
+        assert!(labels.iter().any(|l| l == id), "{id} profile missing");
+    }
+    let d = tempfile::tempdir().unwrap();
+    let png = d.path().join("depth_distribution.png");
+    // the numbers the plot was drawn from
+    let drawn = depth_boxes(&png, "depth", &labels, &hists).unwrap();
+    assert!(png.is_file());
+    assert_eq!(drawn.len(), labels.len());
+    for ((id, h), b) in labels.iter().zip(&hists).zip(&drawn) {
+        let b = b.unwrap_or_else(|| panic!("{id}: no box"));
+        let (lo, hi) = b.fences();
+        for w in [b.lo_whisker, b.hi_whisker] {
+            assert!(
+                w.fract() == 0.0 && h.get(&(w as u32)).is_some_and(|&c| c > 0),
+                "{id}: whisker {w} is not an observed depth"
+            );
+            assert!(lo <= w && w <= hi, "{id}: whisker {w} outside [{lo}, {hi}]");
+        }
+        // the most extreme observations inside the fences
+        assert!(
+            h.keys()
+                .all(|&k| (k as f64) < lo || k as f64 >= b.lo_whisker),
+            "{id}"
+        );
+        assert!(
+            h.keys()
+                .all(|&k| (k as f64) > hi || k as f64 <= b.hi_whisker),
+            "{id}"
+        );
+        assert!(
+            b.lo_whisker <= b.q1 && b.q1 <= b.median && b.median <= b.q3 && b.q3 <= b.hi_whisker
+        );
+        // no sentence has depth below 1, and neither has a whisker
+        assert!(*h.keys().next().unwrap() >= 1, "{id}");
+        assert!(b.lo_whisker >= 1.0, "{id}: lower whisker {}", b.lo_whisker);
+    }
+    let lima = labels.iter().position(|l| l == "lima").unwrap();
+    let b = drawn[lima].unwrap();
+    // LIMA's fence lies below 1 (the old plot drew the whisker there)
+    assert!(b.fences().0 < 1.0, "{b:?}");
+    assert!(b.lo_whisker >= 1.0);
 }

@@ -40,8 +40,9 @@ pub fn bootstrap_replicates(
 /// entropy, which resamples push low) can exclude its own estimate; the
 /// correction shifts the quantiles by the bias. `None` — no interval —
 /// when there are no finite replicates, `est` is not finite, or `est`
-/// still falls outside (all replicates on one side of it): a bare value
-/// rather than a broken interval. Quantiles are nearest-rank
+/// still falls outside (which happens when |z₀| ≳ z_{1−α/2}: fewer than
+/// about α/2 of the replicates on one side of it, e.g. a type count that
+/// no resample reaches): a bare value rather than a broken interval. Quantiles are nearest-rank
 /// (`vals[round(q (b − 1))]`).
 pub fn bc_interval(est: f64, replicates: &[f64], level: f64) -> Option<(f64, f64)> {
     let mut vals: Vec<f64> = replicates
@@ -396,11 +397,12 @@ mod tests {
                 if let Some((lo, hi)) = bc_interval(est, &reps, 0.95) {
                     assert!(lo <= est && est <= hi, "{si} {name}: {est} [{lo}, {hi}]");
                 } else {
-                    // dropped only when the replicates all lie on one side
-                    assert!(
-                        reps.iter().all(|&r| r <= est) || reps.iter().all(|&r| r >= est),
-                        "{si} {name}"
-                    );
+                    // dropped only when nearly all replicates lie on one
+                    // side (|z₀| ≥ z_{0.975}: the corrected quantile passes
+                    // the estimate)
+                    let below = reps.iter().filter(|&&r| r < est).count() as f64;
+                    let share = below / reps.len() as f64;
+                    assert!(!(0.03..=0.97).contains(&share), "{si} {name}: {share}");
                 }
             }
         }

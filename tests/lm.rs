@@ -495,7 +495,8 @@ fn warmup_is_a_share_of_the_runs_steps_unless_given() {
     assert_eq!(lr.len(), 13);
     assert!((lr[0] - 1.5e-3).abs() < 1e-9, "{lr:?}");
     assert!((lr[1] - 3e-3).abs() < 1e-9, "{lr:?}");
-    assert!(lr[2] < lr[1] && lr[12] > 0.0, "{lr:?}");
+    // then linear decay to 0 at step 13, from the peak at step 3
+    assert!(lr[3] < lr[2] && lr[12] > 0.0, "{lr:?}");
     // another ratio
     let b = tmp.path().join("b");
     run_ok(&args(&b, &["--max-steps", "13", "--warmup-ratio", "0.5"]));

@@ -588,22 +588,14 @@ fn depth_box_whiskers_are_observed_depths_within_the_fences() {
     use corplex::report::plots::depth_boxes;
     use corplex::report::profile::Profile;
     let profiles = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/reports/profiles"));
-    let mut labels = Vec::new();
-    let mut hists = Vec::new();
-    for entry in std::fs::read_dir(profiles).unwrap() {
-        let p = Profile::load(&entry.unwrap().path()).unwrap();
-        labels.push(p.id.clone());
-        hists.push(p.depth_hist.clone());
-    }
-    labels.sort();
-    hists.clear();
-    for id in &labels {
-        hists.push(
-            Profile::load(&profiles.join(format!("{id}.json")))
-                .unwrap()
-                .depth_hist,
-        );
-    }
+    // every committed profile, in id order
+    let mut profiles: Vec<Profile> = std::fs::read_dir(profiles)
+        .unwrap()
+        .map(|e| Profile::load(&e.unwrap().path()).unwrap())
+        .collect();
+    profiles.sort_by(|a, b| a.id.cmp(&b.id));
+    let labels: Vec<String> = profiles.iter().map(|p| p.id.clone()).collect();
+    let hists: Vec<_> = profiles.iter().map(|p| p.depth_hist.clone()).collect();
     for id in ["lima", "robovqa", "cost_samples_steps"] {
         assert!(labels.iter().any(|l| l == id), "{id} profile missing");
     }

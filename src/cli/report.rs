@@ -69,6 +69,10 @@ pub struct CompareArgs {
     /// Bootstrap seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Sample size N of `types_at_n`, the expected word types in N random
+    /// word tokens (lowered to the smallest corpus's word tokens).
+    #[arg(long, default_value_t = 1000, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub types_at: u64,
     /// Registry file.
     #[arg(long, value_name = "FILE")]
     pub registry: Option<PathBuf>,
@@ -97,6 +101,7 @@ impl CompareArgs {
             out: self.out.clone(),
             bootstrap: self.bootstrap,
             seed: self.seed,
+            types_at: self.types_at,
             registry: self.registry.clone(),
             pipeline: self.tagger.parse()?,
             read: self.read.options()?,

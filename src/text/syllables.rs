@@ -3,10 +3,13 @@
 //!
 //! The dictionary part is a compact table, `models/cmudict_syllables.tsv`
 //! (`word<TAB>syllables`, the first pronunciation of each headword), made
-//! from `cmudict.dict` by `corplex syllables build` and compiled into the
-//! binary. The fallback is Knuth–Liang hyphenation with the embedded en-US
-//! patterns of the `hyphenation` crate: breaks at least two characters from
-//! either end, plus one.
+//! from `cmudict.dict` by `corplex syllables build`. `build.rs` compiles it
+//! into static hash tables in the binary, so a process starts with the
+//! table ready (no parsing, no hashing, no allocation; only the pages a
+//! lookup touches are read in). The fallback is Knuth–Liang hyphenation
+//! with the embedded en-US patterns of the `hyphenation` crate (breaks at
+//! least two characters from either end, plus one), deserialized the first
+//! time a word is not in the table.
 
 use std::cell::RefCell;
 use std::io::BufRead;
@@ -23,23 +26,32 @@ const OOV_MEMO_MAX: usize = 200_000;
 /// Slots (log2) of the per-thread cache in front of the table.
 const HOT_BITS: u32 = 14;
 
-/// The committed table (see `models/README.md`).
-const TABLE: &str = include_str!("../../models/cmudict_syllables.tsv");
+/// Bytes aligned for the tables' slots.
+#[repr(C, align(64))]
+struct Aligned<T: ?Sized>(T);
+
+// The compiled table (`build.rs`): `SHORT_BITS`, `MID_BITS`,
+// `SHORT_WORDS`, `MID_WORDS`, `SHORT` and `MID` (open-addressing slots) and
+// `OTHER` (sorted words of 0 or more than 16 bytes).
+include!(concat!(env!("OUT_DIR"), "/cmudict_table.rs"));
+
+/// Home slot hash of a packed word (must match `slot_hash` in `build.rs`).
+#[inline]
+fn slot_hash(key: u128) -> u64 {
+    let mix = (key as u64) ^ ((key >> 64) as u64).rotate_left(29);
+    mix.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
 
 /// Syllable counter: dictionary lookup with a hyphenation fallback.
 pub struct Syllables {
-    dict: Dict,
-    hyph: Standard,
+    /// The hyphenation patterns, loaded on the first unknown word.
+    hyph: OnceLock<Standard>,
 }
 
-/// The headword table, keyed by the word's bytes packed into an integer when
-/// it is short (most English words): one probe, no string comparison.
-#[derive(Default)]
-struct Dict {
-    short: FxHashMap<u64, u8>,
-    mid: FxHashMap<u128, u8>,
-    long: FxHashMap<&'static str, u8>,
-}
+/// The compiled headword table, keyed by the word's bytes packed into an
+/// integer when it is short (most English words): one probe, usually in one
+/// cache line, no string comparison.
+struct Dict;
 
 impl Dict {
     /// The bytes of a word of at most 16 bytes as a little-endian integer.
@@ -68,38 +80,95 @@ impl Dict {
             .fold(0u128, |k, &c| (k << 8) | c as u128)
     }
 
-    fn insert(&mut self, w: &'static str, n: u8) {
-        match w.len() {
-            0..=8 => {
-                self.short
-                    .entry(Self::pack(w.as_bytes()) as u64)
-                    .or_insert(n);
+    /// Slot `i` of the table of 1–8-byte words: (packed word, count).
+    #[inline]
+    fn short_slot(i: usize) -> (u64, u64) {
+        let s = &SHORT.0[i * 16..i * 16 + 16];
+        let k = u64::from_ne_bytes(s[..8].try_into().expect("8 bytes"));
+        let n = u64::from_ne_bytes(s[8..].try_into().expect("8 bytes"));
+        (k, n)
+    }
+
+    /// Slot `i` of the table of 9–16-byte words: (packed word, count).
+    #[inline]
+    fn mid_slot(i: usize) -> (u128, u128) {
+        let s = &MID.0[i * 32..i * 32 + 32];
+        let k = u128::from_ne_bytes(s[..16].try_into().expect("16 bytes"));
+        let n = u128::from_ne_bytes(s[16..].try_into().expect("16 bytes"));
+        (k, n)
+    }
+
+    #[inline]
+    fn get_short(key: u64) -> Option<u8> {
+        let mask = (1usize << SHORT_BITS) - 1;
+        let mut i = (slot_hash(key as u128) >> (64 - SHORT_BITS)) as usize;
+        loop {
+            let (k, n) = Self::short_slot(i);
+            if k == key {
+                return Some(n as u8);
             }
-            9..=16 => {
-                self.mid.entry(Self::pack(w.as_bytes())).or_insert(n);
+            if k == 0 {
+                return None;
             }
-            _ => {
-                self.long.entry(w).or_insert(n);
-            }
+            i = (i + 1) & mask;
         }
     }
 
     #[inline]
-    fn get(&self, w: &str) -> Option<u8> {
-        let b = w.as_bytes();
-        // words with a NUL byte would collide with shorter packed words
-        if b.len() <= 16 && b.contains(&0) {
-            return None;
-        }
-        match b.len() {
-            0..=8 => self.short.get(&(Self::pack(b) as u64)).copied(),
-            9..=16 => self.mid.get(&Self::pack(b)).copied(),
-            _ => self.long.get(w).copied(),
+    fn get_mid(key: u128) -> Option<u8> {
+        let mask = (1usize << MID_BITS) - 1;
+        let mut i = (slot_hash(key) >> (64 - MID_BITS)) as usize;
+        loop {
+            let (k, n) = Self::mid_slot(i);
+            if k == key {
+                return Some(n as u8);
+            }
+            if k == 0 {
+                return None;
+            }
+            i = (i + 1) & mask;
         }
     }
 
-    fn len(&self) -> usize {
-        self.short.len() + self.mid.len() + self.long.len()
+    #[inline]
+    fn get(w: &str) -> Option<u8> {
+        let b = w.as_bytes();
+        match b.len() {
+            // words with a NUL byte would collide with shorter packed words
+            1..=16 if b.contains(&0) => None,
+            1..=8 => Self::get_short(Self::pack(b) as u64),
+            9..=16 => Self::get_mid(Self::pack(b)),
+            _ => OTHER
+                .binary_search_by(|(o, _)| (*o).cmp(w))
+                .ok()
+                .map(|i| OTHER[i].1),
+        }
+    }
+
+    fn len() -> usize {
+        SHORT_WORDS + MID_WORDS + OTHER.len()
+    }
+
+    /// Every headword with its count, in no particular order.
+    fn entries() -> impl Iterator<Item = (String, u8)> {
+        let unpack = |k: u128, len: usize| {
+            String::from_utf8(k.to_le_bytes()[..len].to_vec()).expect("UTF-8 headword")
+        };
+        let short = (0..1usize << SHORT_BITS)
+            .map(Self::short_slot)
+            .filter(|&(k, _)| k != 0)
+            .map(move |(k, n)| {
+                (
+                    unpack(k as u128, 8 - k.leading_zeros() as usize / 8),
+                    n as u8,
+                )
+            });
+        let mid = (0..1usize << MID_BITS)
+            .map(Self::mid_slot)
+            .filter(|&(k, _)| k != 0)
+            .map(move |(k, n)| (unpack(k, 16 - k.leading_zeros() as usize / 8), n as u8));
+        let other = OTHER.iter().map(|&(w, n)| (w.to_string(), n));
+        short.chain(mid).chain(other)
     }
 }
 
@@ -195,45 +264,45 @@ impl Syllables {
         })
     }
 
-    /// The counter over the embedded table and patterns, built once.
+    /// The counter over the compiled table and the embedded patterns.
     pub fn global() -> &'static Syllables {
-        static S: OnceLock<Syllables> = OnceLock::new();
-        S.get_or_init(|| Syllables::from_table(TABLE))
+        static S: Syllables = Syllables {
+            hyph: OnceLock::new(),
+        };
+        &S
     }
 
-    fn from_table(table: &'static str) -> Syllables {
-        let mut dict = Dict::default();
-        for line in table.lines() {
-            if line.starts_with('#') || line.is_empty() {
-                continue;
-            }
-            if let Some((w, n)) = line.split_once('\t') {
-                if let Ok(n) = n.parse::<u8>() {
-                    dict.insert(w, n);
-                }
-            }
-        }
-        let mut hyph = Standard::from_embedded(Language::EnglishUS)
-            .expect("the en-US hyphenation patterns are embedded at build time");
-        // Pyphen's defaults (left = right = 2), which textstat uses
-        hyph.minima = (2, 2);
-        Syllables { dict, hyph }
+    /// The hyphenation patterns, deserialized on first use.
+    fn hyphenator(&self) -> &Standard {
+        self.hyph.get_or_init(|| {
+            let mut hyph = Standard::from_embedded(Language::EnglishUS)
+                .expect("the en-US hyphenation patterns are embedded at build time");
+            // Pyphen's defaults (left = right = 2), which textstat uses
+            hyph.minima = (2, 2);
+            hyph
+        })
     }
 
     /// Number of headwords in the dictionary table.
     pub fn dict_len(&self) -> usize {
-        self.dict.len()
+        Dict::len()
+    }
+
+    /// Every headword of the dictionary table with its count, in no
+    /// particular order (each once).
+    pub fn dict_entries(&self) -> impl Iterator<Item = (String, u32)> {
+        Dict::entries().map(|(w, n)| (w, n as u32))
     }
 
     /// The dictionary's count for a lowercase word, if it is a headword.
     #[inline]
     pub fn lookup(&self, lower: &str) -> Option<u32> {
-        self.dict.get(lower).map(|n| n as u32)
+        Dict::get(lower).map(|n| n as u32)
     }
 
     /// Syllables by hyphenation alone: break opportunities + 1.
     pub fn by_hyphenation(&self, lower: &str) -> u32 {
-        self.hyph.hyphenate(lower).breaks.len() as u32 + 1
+        self.hyphenator().hyphenate(lower).breaks.len() as u32 + 1
     }
 
     /// Syllables of a lowercase word: dictionary, else hyphenation (memoized
@@ -322,6 +391,35 @@ mod tests {
         assert_eq!(s.lookup("corplexity"), None);
         assert!(s.count("corplexity") >= 3);
         assert_eq!(s.count("ab"), 1);
+    }
+
+    /// The table compiled by `build.rs` holds exactly the TSV's entries.
+    #[test]
+    fn compiled_table_matches_tsv() {
+        let tsv = include_str!("../../models/cmudict_syllables.tsv");
+        let mut want: FxHashMap<&str, u32> = FxHashMap::default();
+        for line in tsv.lines() {
+            if line.starts_with('#') || line.is_empty() {
+                continue;
+            }
+            let (w, n) = line.split_once('\t').expect("word<TAB>count");
+            let n: u32 = n.parse().expect("a count");
+            want.entry(w).or_insert(n);
+        }
+        let s = Syllables::global();
+        assert_eq!(s.dict_len(), want.len());
+        for (&w, &n) in &want {
+            assert_eq!(s.lookup(w), Some(n), "{w}");
+        }
+        let mut got = 0;
+        for (w, n) in s.dict_entries() {
+            assert_eq!(want.get(w.as_str()), Some(&n), "{w}");
+            got += 1;
+        }
+        assert_eq!(got, want.len());
+        for w in ["", "zzzzzzzzqq", "syllablesyllablesyllable", "th", "the\0"] {
+            assert_eq!(s.lookup(w), want.get(w).copied(), "{w:?}");
+        }
     }
 
     #[test]

@@ -11,6 +11,14 @@
 //! - `cmudict_table.rs`: the tables' sizes and the other headwords (empty
 //!   or longer than 16 bytes) as a sorted array searched by binary search.
 //!
+//! It also links the `corplex` executable position-dependent (`-no-pie`)
+//! on Linux/glibc: the binary's 77k relative relocations (vtables, panic
+//! locations, string tables of the dependencies) are then resolved at link
+//! time instead of by the dynamic loader in every process, which wrote
+//! 1.8 MB of `.data.rel.ro` (copy-on-write page faults) before `main` —
+//! half of a small run. Build with `CORPLEX_PIE=1` to keep a PIE (and
+//! address-space randomization of the executable's image).
+//!
 //! The slot of a packed key `k` is `hash(k) & (slots - 1)` and on, linearly;
 //! `hash` is [`slot_hash`] here and `slot_hash` in `src/text/syllables.rs`
 //! (the test `compiled_table_matches_tsv` checks the two agree on every
@@ -61,6 +69,12 @@ fn table(entries: &[(u128, u8)]) -> (u32, Vec<(u128, u8)>) {
 fn main() {
     println!("cargo:rerun-if-changed={TSV}");
     println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-env-changed=CORPLEX_PIE");
+    let os = std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default();
+    let env = std::env::var("CARGO_CFG_TARGET_ENV").unwrap_or_default();
+    if os == "linux" && env == "gnu" && std::env::var_os("CORPLEX_PIE").is_none() {
+        println!("cargo:rustc-link-arg-bins=-no-pie");
+    }
     let text = std::fs::read_to_string(TSV).expect("models/cmudict_syllables.tsv");
     let big_endian = std::env::var("CARGO_CFG_TARGET_ENDIAN").as_deref() == Ok("big");
     let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("OUT_DIR"));

@@ -254,51 +254,64 @@ fn run_spec(
             pb.set_position(counter.load(Ordering::Relaxed));
         }
     };
-    let submit = |chunk: &mut TextChunk, in_flight: &mut usize, items: &mut u64| {
+    // One chunk's work: analyse its items into an accumulator from the
+    // free list, put it back, signal the chunk's statistics.
+    let work_on = move |work: TextChunk,
+                        index: usize,
+                        tx: std::sync::mpsc::Sender<(usize, Vec<ItemStats>)>,
+                        pool: Arc<std::sync::Mutex<Vec<Accumulator>>>,
+                        failed: Arc<std::sync::Mutex<Option<Error>>>| {
+        let mut acc = pool
+            .lock()
+            .ok()
+            .and_then(|mut p| p.pop())
+            .unwrap_or_default();
+        // a panic in the analysis must not abort the process (rayon
+        // aborts on a panicking spawned task): it becomes an error
+        let mut stats = Vec::new();
+        let outcome = catch_panic(|| {
+            let mut doc = Doc::default();
+            for text in work.texts() {
+                doc.reset_from(text);
+                #[cfg(test)]
+                tests::maybe_panic(text);
+                if per_item {
+                    stats.push(add_doc_item(&mut acc, &mut doc, &cx)?);
+                } else {
+                    add_doc(&mut acc, &mut doc, &cx)?;
+                }
+            }
+            Ok(acc)
+        });
+        let err = match outcome {
+            Ok(Ok(acc)) => {
+                if let Ok(mut p) = pool.lock() {
+                    p.push(acc);
+                }
+                None
+            }
+            Ok(Err(e)) => Some(e),
+            Err(m) => Some(Error::Other(format!("an analysis worker panicked: {m}"))),
+        };
+        if let Some(e) = err {
+            if let Ok(mut f) = failed.lock() {
+                f.get_or_insert(e);
+            }
+        }
+        let _ = tx.send((index, stats));
+    };
+    // `inline`: on this thread (a corpus of one chunk never starts the
+    // thread pool, which is most of a small run's time).
+    let submit = |chunk: &mut TextChunk, in_flight: &mut usize, items: &mut u64, inline: bool| {
         let work = std::mem::take(chunk);
         *items += work.ends.len() as u64;
         let (tx, pool, failed) = (tx.clone(), pool.clone(), failed.clone());
         let index = chunks.replace(chunks.get() + 1);
-        rayon::spawn(move || {
-            let mut acc = pool
-                .lock()
-                .ok()
-                .and_then(|mut p| p.pop())
-                .unwrap_or_default();
-            // a panic in the analysis must not abort the process (rayon
-            // aborts on a panicking spawned task): it becomes an error
-            let mut stats = Vec::new();
-            let outcome = catch_panic(|| {
-                let mut doc = Doc::default();
-                for text in work.texts() {
-                    doc.reset_from(text);
-                    #[cfg(test)]
-                    tests::maybe_panic(text);
-                    if per_item {
-                        stats.push(add_doc_item(&mut acc, &mut doc, &cx)?);
-                    } else {
-                        add_doc(&mut acc, &mut doc, &cx)?;
-                    }
-                }
-                Ok(acc)
-            });
-            let err = match outcome {
-                Ok(Ok(acc)) => {
-                    if let Ok(mut p) = pool.lock() {
-                        p.push(acc);
-                    }
-                    None
-                }
-                Ok(Err(e)) => Some(e),
-                Err(m) => Some(Error::Other(format!("an analysis worker panicked: {m}"))),
-            };
-            if let Some(e) = err {
-                if let Ok(mut f) = failed.lock() {
-                    f.get_or_insert(e);
-                }
-            }
-            let _ = tx.send((index, stats));
-        });
+        if inline {
+            work_on(work, index, tx, pool, failed);
+        } else {
+            rayon::spawn(move || work_on(work, index, tx, pool, failed));
+        }
         *in_flight += 1;
         collect(in_flight, MAX_IN_FLIGHT);
         pb.set_message(format!("{items} items"));
@@ -307,13 +320,14 @@ fn run_spec(
         corpus::read_spec(spec, opts, Some(counter.clone()), &mut |item: Item| {
             chunk.push(item.text);
             if chunk.ends.len() >= CHUNK_ITEMS || chunk.buf.len() >= CHUNK_BYTES {
-                submit(&mut chunk, &mut in_flight, &mut items);
+                submit(&mut chunk, &mut in_flight, &mut items, false);
             }
             Ok(())
         })
         .inspect_err(|_| collect(&mut in_flight, 0))?;
     if !chunk.ends.is_empty() {
-        submit(&mut chunk, &mut in_flight, &mut items);
+        let only = chunks.get() == 0;
+        submit(&mut chunk, &mut in_flight, &mut items, only);
     }
     collect(&mut in_flight, 0);
     let accs = std::mem::take(

@@ -5,7 +5,12 @@ grade on one corpus spec, with the items read by the peers' own reader
 terminal punctuation and joined by newlines (textstat's
 `whole_text_terminal_punct_join` convention). Prints one JSON object.
 
-Usage: PY benches/textstat_peer.py --peers ../shared/peers [--repeat N] SPEC
+With --once (what `corplex bench --whole-process` times as a whole
+process: interpreter start, imports, reading, one grade) it computes the
+grade once, with no warm-up and no other counts, and prints
+{"corpus", "items", "grade"}.
+
+Usage: PY benches/textstat_peer.py --peers ../shared/peers [--repeat N | --once] SPEC
 """
 import argparse
 import json
@@ -16,6 +21,7 @@ from pathlib import Path
 ap = argparse.ArgumentParser()
 ap.add_argument("--peers", required=True)
 ap.add_argument("--repeat", type=int, default=3)
+ap.add_argument("--once", action="store_true")
 ap.add_argument("spec")
 args = ap.parse_args()
 sys.path.insert(0, str(Path(args.peers).resolve()))
@@ -32,6 +38,9 @@ for p in paths:
 text = "\n".join(reference.add_terminal(i) for i in items)
 ts = textstat.textstat
 ts.set_rounding_points(None)
+if args.once:
+    print(json.dumps({"corpus": name, "items": len(items), "grade": ts.flesch_kincaid_grade(text)}))
+    sys.exit(0)
 ts.flesch_kincaid_grade("Warm up the syllable dictionary once.")
 best = float("inf")
 grade = None

@@ -7,9 +7,16 @@
 //! peers' own `reference.py --bench-only` (corplex runs every metric,
 //! tagging and parsing included). corplex is timed end to end (reading,
 //! tokenizing, metrics), best of `--repeat`.
+//!
+//! With `--whole-process` (textstat only) both are timed as whole
+//! processes, the way a script or a cluster task starting them once per
+//! corpus sees them: this binary spawned as `corplex analyze SPEC --metrics
+//! readability,types`, and `benches/textstat_peer.py --once SPEC`
+//! (interpreter start, imports, reading, one grade), alternately, best of
+//! `--repeat` wall times each. Both rates use corplex's word count.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use serde::Serialize;
@@ -38,6 +45,8 @@ pub struct BenchConfig {
     pub peer: Peer,
     /// Write the results as JSON here.
     pub out: Option<PathBuf>,
+    /// Time both tools as whole processes (start-up included), textstat only.
+    pub whole_process: bool,
 }
 
 /// The tool corplex is timed against.
@@ -191,6 +200,91 @@ fn spacy_peer(py: &Path, peers: &Path, name: &str, spec: &str) -> Result<(f64, f
     Ok(best)
 }
 
+/// Wall seconds of one run of `cmd` to its exit (standard output discarded).
+fn time_process(cmd: &mut Command, what: &str) -> Result<f64> {
+    let t = Instant::now();
+    let out = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .map_err(|e| Error::Other(format!("{what}: {e}")))?;
+    let secs = t.elapsed().as_secs_f64();
+    if !out.status.success() {
+        return Err(Error::Other(format!(
+            "{what} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        )));
+    }
+    Ok(secs)
+}
+
+/// `--whole-process`: corplex and the peer spawned alternately, best wall
+/// time of each over `args.repeat` runs.
+fn whole_process_row(args: &BenchConfig, s: &str, spec: &CorpusSpec) -> Result<BenchRow> {
+    let settings = Settings {
+        groups: "readability,types".parse()?,
+        ..Default::default()
+    };
+    // corplex's counts, in-process and untimed (the spawned runs print them)
+    let summary = analyze_spec(spec, &ReadOptions::default(), &settings, true)?.summary;
+    let words = summary.words.unwrap_or(0);
+    let exe = std::env::current_exe().map_err(|e| Error::Other(format!("this binary: {e}")))?;
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/textstat_peer.py");
+    let (mut ours, mut theirs) = (f64::INFINITY, f64::INFINITY);
+    let mut grade = None;
+    for _ in 0..args.repeat.max(1) {
+        let t = time_process(
+            Command::new(&exe)
+                .args(["analyze", "--metrics", "readability,types"])
+                .arg(s),
+            "corplex analyze",
+        )?;
+        ours = ours.min(t);
+        if let Some(py) = &args.python {
+            let t = time_process(
+                Command::new(py)
+                    .arg(&script)
+                    .arg("--peers")
+                    .arg(&args.peers)
+                    .arg("--once")
+                    .arg(s),
+                "the peer script",
+            )?;
+            theirs = theirs.min(t);
+        }
+    }
+    if let Some(py) = &args.python {
+        // the peer's grade, from one more (untimed) run
+        let out = Command::new(py)
+            .arg(&script)
+            .arg("--peers")
+            .arg(&args.peers)
+            .arg("--once")
+            .arg(s)
+            .output()
+            .map_err(|e| Error::io(py, e))?;
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+            .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))?;
+        grade = v["grade"].as_f64();
+    }
+    let peer = args.python.as_ref().map(|_| theirs);
+    Ok(BenchRow {
+        corpus: spec.name.clone(),
+        words,
+        corplex_s: ours,
+        corplex_words_per_s: words as f64 / ours,
+        corplex_kincaid: summary.kincaid.unwrap_or(0.0),
+        textstat_s: peer,
+        textstat_words_per_s: peer.map(|p| words as f64 / p),
+        textstat_kincaid: grade,
+        ratio: peer.map(|p| p / ours),
+    })
+}
+
 /// Run the benchmark and print a table.
 pub fn run(args: &BenchConfig) -> Result<()> {
     if args.peer == Peer::Torch {
@@ -216,9 +310,18 @@ pub fn run(args: &BenchConfig) -> Result<()> {
         groups,
         ..Default::default()
     };
+    if args.whole_process && args.peer != Peer::Textstat {
+        return Err(Error::Usage(
+            "--whole-process times textstat only (--peer textstat)".into(),
+        ));
+    }
     let mut rows = Vec::new();
     for s in &specs {
         let spec: CorpusSpec = s.parse()?;
+        if args.whole_process {
+            rows.push(whole_process_row(args, s, &spec)?);
+            continue;
+        }
         let mut best = f64::INFINITY;
         let mut summary = None;
         for _ in 0..args.repeat.max(1) {
@@ -257,6 +360,12 @@ pub fn run(args: &BenchConfig) -> Result<()> {
         rows.push(row);
     }
     println!("threads: {}", rayon::current_num_threads());
+    if args.whole_process {
+        println!(
+            "whole process: wall time from spawn to exit, best of {}",
+            args.repeat.max(1)
+        );
+    }
     let peer_name = match args.peer {
         Peer::Textstat => "textstat_w/s",
         Peer::Spacy | Peer::Torch => "spacy_w/s",

@@ -34,6 +34,11 @@ pub struct BenchArgs {
     /// Write the results as JSON here.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Time both tools as whole processes, start-up included: this binary's
+    /// `analyze --metrics readability,types` and the textstat peer script
+    /// spawned alternately (textstat only).
+    #[arg(long)]
+    pub whole_process: bool,
 }
 
 impl From<BenchArgs> for BenchConfig {
@@ -46,6 +51,7 @@ impl From<BenchArgs> for BenchConfig {
             repeat: a.repeat,
             peer: a.peer,
             out: a.out,
+            whole_process: a.whole_process,
         }
     }
 }

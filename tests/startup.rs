@@ -64,8 +64,7 @@ fn bench_whole_process_runs() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("whole process"), "{stdout}");
-    let rows: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(rows[0]["corpus"], "one");
     assert_eq!(rows[0]["words"], 6);
     assert!(rows[0]["corplex_s"].as_f64().unwrap() > 0.0);

@@ -16,8 +16,12 @@
 //! locations, string tables of the dependencies) are then resolved at link
 //! time instead of by the dynamic loader in every process, which wrote
 //! 1.8 MB of `.data.rel.ro` (copy-on-write page faults) before `main` —
-//! half of a small run. Build with `CORPLEX_PIE=1` to keep a PIE (and
-//! address-space randomization of the executable's image).
+//! half of a small run (measured: 3.6 ms to start against 5.9–7.1 ms for a
+//! PIE with packed relocations). The cost: the executable's own image is
+//! not address-randomized (its libraries still are). `CORPLEX_PIE=1` builds
+//! a PIE with packed relative relocations (`-z pack-relative-relocs`,
+//! DT_RELR: glibc 2.36, binutils 2.38); `CORPLEX_PIE=plain` a PIE with no
+//! extra flag (older toolchains).
 //!
 //! The slot of a packed key `k` is `hash(k) & (slots - 1)` and on, linearly;
 //! `hash` is [`slot_hash`] here and `slot_hash` in `src/text/syllables.rs`
@@ -72,8 +76,12 @@ fn main() {
     println!("cargo:rerun-if-env-changed=CORPLEX_PIE");
     let os = std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default();
     let env = std::env::var("CARGO_CFG_TARGET_ENV").unwrap_or_default();
-    if os == "linux" && env == "gnu" && std::env::var_os("CORPLEX_PIE").is_none() {
-        println!("cargo:rustc-link-arg-bins=-no-pie");
+    if os == "linux" && env == "gnu" {
+        match std::env::var("CORPLEX_PIE").as_deref() {
+            Err(_) => println!("cargo:rustc-link-arg-bins=-no-pie"),
+            Ok("plain") => {}
+            Ok(_) => println!("cargo:rustc-link-arg-bins=-Wl,-z,pack-relative-relocs"),
+        }
     }
     let text = std::fs::read_to_string(TSV).expect("models/cmudict_syllables.tsv");
     let big_endian = std::env::var("CARGO_CFG_TARGET_ENDIAN").as_deref() == Ok("big");

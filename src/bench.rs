@@ -61,44 +61,11 @@ pub enum Peer {
     Torch,
 }
 
-impl Peer {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`Peer::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        ("textstat", "textstat's whole-text Flesch–Kincaid grade"),
-        ("spacy", "spaCy's pipeline (`nlp.pipe`), best of 1 and 2 processes"),
-        ("torch", "PyTorch + transformers GPT-2: training tokens/s (tiny, small) and planning latency (small); `--python` must have torch + transformers"),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Peer::Textstat => "textstat",
-            Peer::Spacy => "spacy",
-            Peer::Torch => "torch",
-        }
-    }
-}
-
-impl std::str::FromStr for Peer {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "textstat" => Ok(Peer::Textstat),
-            "spacy" => Ok(Peer::Spacy),
-            "torch" => Ok(Peer::Torch),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown peer `{other}` (known: textstat, spacy, torch)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for Peer {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(Peer, "peer", {
+    Textstat => "textstat", "textstat's whole-text Flesch–Kincaid grade",
+    Spacy => "spacy", "spaCy's pipeline (`nlp.pipe`), best of 1 and 2 processes",
+    Torch => "torch", "PyTorch + transformers GPT-2: training tokens/s (tiny, small) and planning latency (small); `--python` must have torch + transformers",
+});
 
 /// One corpus's timings.
 #[derive(Debug, Clone, Serialize)]

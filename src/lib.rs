@@ -22,6 +22,7 @@ pub mod io;
 #[cfg(feature = "planning")]
 pub mod lm;
 pub mod metrics;
+mod named;
 #[cfg(feature = "transformer")]
 pub mod nn;
 pub mod report;

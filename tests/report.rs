@@ -340,6 +340,7 @@ fn check_intervals(id: &str, metrics: &[Estimate]) -> (f64, f64) {
 }
 
 #[test]
+#[cfg(feature = "tables")] // Language-Table play is TSV
 fn compare_intervals_contain_their_estimates_and_types_are_compared_at_equal_size() {
     let sh = shared();
     let corpora = sh.join("corpora");

@@ -97,44 +97,11 @@ pub enum Role {
     All,
 }
 
-impl Role {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`Role::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        ("user", "The user's turns (instructions, prompts)"),
-        ("assistant", "The assistant's turns (responses)"),
-        ("all", "Every turn"),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::User => "user",
-            Role::Assistant => "assistant",
-            Role::All => "all",
-        }
-    }
-}
-
-impl std::str::FromStr for Role {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "user" => Ok(Role::User),
-            "assistant" => Ok(Role::Assistant),
-            "all" => Ok(Role::All),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown LIMA role `{other}` (known: user, assistant, all)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for Role {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(Role, "LIMA role", {
+    User => "user", "The user's turns (instructions, prompts)",
+    Assistant => "assistant", "The assistant's turns (responses)",
+    All => "all", "Every turn",
+});
 
 /// How COST steps are read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -146,44 +113,10 @@ pub enum StepsText {
     Full,
 }
 
-impl StepsText {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`StepsText::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        (
-            "plain",
-            "Strip `Step N.` and the `(ACTION: … | TARGET: …)` suffix",
-        ),
-        ("full", "Keep each step as written"),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            StepsText::Plain => "plain",
-            StepsText::Full => "full",
-        }
-    }
-}
-
-impl std::str::FromStr for StepsText {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "plain" => Ok(StepsText::Plain),
-            "full" => Ok(StepsText::Full),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown steps text `{other}` (known: plain, full)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for StepsText {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(StepsText, "steps text", {
+    Plain => "plain", "Strip `Step N.` and the `(ACTION: … | TARGET: …)` suffix",
+    Full => "full", "Keep each step as written",
+});
 
 /// What one item of an RLDS episode is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -195,41 +128,10 @@ pub enum Per {
     Step,
 }
 
-impl Per {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`Per::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        ("episode", "One item per episode (its instruction)"),
-        ("step", "One item per step"),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Per::Episode => "episode",
-            Per::Step => "step",
-        }
-    }
-}
-
-impl std::str::FromStr for Per {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "episode" => Ok(Per::Episode),
-            "step" => Ok(Per::Step),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown RLDS item `{other}` (known: episode, step)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for Per {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(Per, "RLDS item", {
+    Episode => "episode", "One item per episode (its instruction)",
+    Step => "step", "One item per step",
+});
 
 /// Options shared by all readers.
 #[derive(Debug, Clone)]

@@ -19,44 +19,10 @@ pub enum LossOn {
     Steps,
 }
 
-impl LossOn {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`LossOn::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        ("all", "Every token, as in the study"),
-        (
-            "steps",
-            "Only the step lines and `<|eos|>` (the prompt is masked)",
-        ),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            LossOn::All => "all",
-            LossOn::Steps => "steps",
-        }
-    }
-}
-
-impl std::str::FromStr for LossOn {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "all" => Ok(LossOn::All),
-            "steps" => Ok(LossOn::Steps),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown loss `{other}` (known: all, steps)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for LossOn {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(LossOn, "loss", {
+    All => "all", "Every token, as in the study",
+    Steps => "steps", "Only the step lines and `<|eos|>` (the prompt is masked)",
+});
 
 /// One tokenized example.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -31,38 +31,10 @@ pub enum Base {
     E,
 }
 
-impl Base {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`Base::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[("2", "Bits"), ("e", "Nats")];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Base::Two => "2",
-            Base::E => "e",
-        }
-    }
-}
-
-impl std::str::FromStr for Base {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "2" => Ok(Base::Two),
-            "e" => Ok(Base::E),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown entropy base `{other}` (known: 2, e)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for Base {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(Base, "entropy base", {
+    Two => "2", "Bits",
+    E => "e", "Nats",
+});
 
 /// What p(w) is normalized by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -74,41 +46,10 @@ pub enum Norm {
     All,
 }
 
-impl Norm {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`Norm::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        ("family", "Tokens of the family"),
-        ("all", "All tokens, punctuation included"),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Norm::Family => "family",
-            Norm::All => "all",
-        }
-    }
-}
-
-impl std::str::FromStr for Norm {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "family" => Ok(Norm::Family),
-            "all" => Ok(Norm::All),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown entropy normalization `{other}` (known: family, all)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for Norm {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(Norm, "entropy normalization", {
+    Family => "family", "Tokens of the family",
+    All => "all", "All tokens, punctuation included",
+});
 
 /// A callback given the family index and the text of a family word.
 pub type FamilyWord<'a> = dyn FnMut(usize, &str) + 'a;

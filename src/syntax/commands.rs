@@ -44,41 +44,10 @@ pub enum Which {
     Parser,
 }
 
-impl Which {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`Which::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        ("tagger", "The POS tagger"),
-        ("parser", "The dependency parser"),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Which::Tagger => "tagger",
-            Which::Parser => "parser",
-        }
-    }
-}
-
-impl std::str::FromStr for Which {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "tagger" => Ok(Which::Tagger),
-            "parser" => Ok(Which::Parser),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown model `{other}` (known: tagger, parser)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for Which {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(Which, "model", {
+    Tagger => "tagger", "The POS tagger",
+    Parser => "parser", "The dependency parser",
+});
 
 /// What `corplex syntax train` trains, on which data, with which settings.
 #[derive(Debug, Clone)]

@@ -22,41 +22,10 @@ pub enum TreeStyle {
     Spacy,
 }
 
-impl TreeStyle {
-    /// The command-line names, each with its description, in declaration
-    /// order (what [`TreeStyle::name`] gives and [`str::parse`] takes).
-    pub const NAMES: &'static [(&'static str, &'static str)] = &[
-        ("ud", "As parsed (Universal Dependencies, content heads)"),
-        ("spacy", "Converted toward spaCy's English style"),
-    ];
-
-    /// The command-line name.
-    pub fn name(self) -> &'static str {
-        match self {
-            TreeStyle::Ud => "ud",
-            TreeStyle::Spacy => "spacy",
-        }
-    }
-}
-
-impl std::str::FromStr for TreeStyle {
-    type Err = crate::error::Error;
-    fn from_str(s: &str) -> crate::error::Result<Self> {
-        match s {
-            "ud" => Ok(TreeStyle::Ud),
-            "spacy" => Ok(TreeStyle::Spacy),
-            other => Err(crate::error::Error::Usage(format!(
-                "unknown tree style `{other}` (known: ud, spacy)"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for TreeStyle {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+crate::named::command_names!(TreeStyle, "tree style", {
+    Ud => "ud", "As parsed (Universal Dependencies, content heads)",
+    Spacy => "spacy", "Converted toward spaCy's English style",
+});
 
 /// Depth (in nodes) of every token; `heads[i] == i` marks a root.
 /// Cycles (which a malformed input could hold) are cut.

@@ -6,7 +6,7 @@
 //! after a stall or a cut body: the client's timeout ends the exchange.)
 
 use std::io::Write;
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{SocketAddr, TcpListener};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -203,7 +203,7 @@ impl MockServer {
                 // opened and closed makes it take the queued one (see
                 // `serve`'s dispatcher).
                 if kicked.elapsed() >= tick {
-                    let _ = TcpStream::connect_timeout(&addr, tick);
+                    crate::serve::kick(addr, tick);
                     kicked = std::time::Instant::now();
                 }
                 match http.recv_timeout(tick) {

@@ -231,7 +231,7 @@ fn dispatch_loop(http: tiny_http::Server, addr: SocketAddr, ctx: Arc<Ctx>) {
     let mut kicked = std::time::Instant::now();
     while !ctx.stop.load(Ordering::SeqCst) {
         if kicked.elapsed() >= TICK {
-            kick(addr);
+            kick(addr, TICK);
             kicked = std::time::Instant::now();
         }
         match http.recv_timeout(TICK) {
@@ -263,9 +263,10 @@ fn dispatch_loop(http: tiny_http::Server, addr: SocketAddr, ctx: Arc<Ctx>) {
 /// long-lived connections (two connections accepted within one idle
 /// thread's wake-up both count on that thread); a new connection makes the
 /// pool start a thread or wake one, which then takes the queued connection
-/// first. The dispatcher does this every [`TICK`].
-fn kick(addr: SocketAddr) {
-    let _ = TcpStream::connect_timeout(&addr, TICK);
+/// first. The dispatcher does this every [`TICK`] (the generate tests'
+/// mock server every 20 ms), waiting at most `timeout` for the connection.
+pub fn kick(addr: SocketAddr, timeout: Duration) {
+    let _ = TcpStream::connect_timeout(&addr, timeout);
 }
 
 /// A slot among [`ServeConfig::max_requests`], given back on drop.

@@ -27,5 +27,5 @@ mod openai;
 
 pub use batcher::Stats;
 pub use bench::{load, resolve_url, Client, LoadReport};
-pub use http::{set_nodelay, ServeConfig, Server};
+pub use http::{kick, set_nodelay, ServeConfig, Server};
 pub use openai::planner_prompt;

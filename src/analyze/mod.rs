@@ -16,6 +16,7 @@ use crate::corpus::{self, CorpusSpec, Item, ReadOptions, ReadReport};
 use crate::doc::Doc;
 use crate::error::{Error, Location, Result};
 use crate::metrics::entropy::{Base, Norm};
+use crate::metrics::extended::ExtOptions;
 use crate::metrics::items::{ItemStats, ItemTable};
 use crate::metrics::{Accumulator, Context, Groups, Summary};
 use crate::syntax::tree::TreeStyle;
@@ -37,6 +38,8 @@ pub struct Settings {
     pub vocabulary: bool,
     /// Which syntax pipeline tags and parses (when a group needs syntax).
     pub pipeline: PipelineChoice,
+    /// Options of the appended metric groups.
+    pub extended: ExtOptions,
 }
 
 impl Settings {
@@ -55,6 +58,7 @@ impl Settings {
             entropy_base: self.entropy_base,
             entropy_norm: self.entropy_norm,
             vocabulary: self.vocabulary,
+            extended: self.extended,
         })
     }
 }
@@ -123,18 +127,22 @@ fn add_doc_item(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) -> Result<It
 }
 
 /// Analyse documents already in memory (library use): tokenize, tag and
-/// parse when the context has a pipeline, and accumulate.
-pub fn accumulate<I: IntoParallelIterator<Item = String>>(
-    texts: I,
-    cx: &Context,
-) -> Result<Accumulator> {
+/// parse when the context has a pipeline, and accumulate (items keep their
+/// order for the order-dependent measures).
+pub fn accumulate<I>(texts: I, cx: &Context) -> Result<Accumulator>
+where
+    I: IntoParallelIterator<Item = String>,
+    I::Iter: IndexedParallelIterator,
+{
     texts
         .into_par_iter()
+        .enumerate()
         .try_fold(
             || (Accumulator::default(), Doc::default()),
-            |(mut acc, mut doc), text| {
+            |(mut acc, mut doc), (i, text)| {
                 // one Doc per worker split, its buffers reused item after item
                 doc.reset(text);
+                acc.key = i as u64;
                 add_doc(&mut acc, &mut doc, cx)?;
                 Ok((acc, doc))
             },
@@ -269,6 +277,8 @@ fn run_spec(
         // a panic in the analysis must not abort the process (rayon
         // aborts on a panicking spawned task): it becomes an error
         let mut stats = Vec::new();
+        // position keys of this chunk's items sort after earlier chunks'
+        acc.key = (index as u64) << 32;
         let outcome = catch_panic(|| {
             let mut doc = Doc::default();
             for text in work.texts() {

@@ -10,6 +10,7 @@ use crate::analyze::{analyze_spec, output, CorpusResult, Settings};
 use crate::corpus::{CorpusSpec, Format, Per, ReadOptions, Role, StepsText};
 use crate::error::Result;
 use crate::metrics::entropy::{Base, Norm};
+use crate::metrics::extended::ExtOptions;
 use crate::metrics::Groups;
 use crate::syntax::tree::TreeStyle;
 
@@ -77,9 +78,21 @@ pub struct AnalyzeArgs {
     /// Write metrics.csv, metrics.json and metrics.md into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Metric groups: readability, types, lengths, syntax, entropy (comma list; default all).
+    /// Metric groups (comma list): readability, types, lengths, syntax,
+    /// entropy, `all` (those five, the default); appended groups:
+    /// readability_all, lexdiv, diversity, `extended` (those three).
     #[arg(long, default_value = "all", value_name = "LIST")]
     pub metrics: String,
+    /// `types_at_n` (lexdiv): expected word types in a random sample of N tokens.
+    #[arg(long, default_value_t = 1000, value_name = "N")]
+    pub types_at: u64,
+    /// Pairwise measures (diversity's homogenization) are exact up to N
+    /// items and use a seeded sample of N items above.
+    #[arg(long, default_value_t = 500, value_name = "N")]
+    pub pairs_max: usize,
+    /// Seed of the samples the appended groups draw.
+    #[arg(long, default_value_t = 42, value_name = "S")]
+    pub sample_seed: u64,
     /// Tree style for depth: `spacy` (function heads, comparable with published tables) or `ud`.
     #[arg(long, value_parser = choice::<TreeStyle>(TreeStyle::NAMES), default_value_t = TreeStyle::Spacy)]
     pub tree_style: TreeStyle,
@@ -117,6 +130,11 @@ impl AnalyzeArgs {
             entropy_norm: self.entropy_norm,
             vocabulary: false,
             pipeline: self.tagger.parse()?,
+            extended: ExtOptions {
+                types_at: self.types_at,
+                pairs_max: self.pairs_max,
+                seed: self.sample_seed,
+            },
         })
     }
 }

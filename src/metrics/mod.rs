@@ -10,12 +10,22 @@
 //! (dependency tree depth) and [`entropy`] (word-use entropy per POS family).
 //! [`items`] keeps each item's own contribution, for metrics recomputed on
 //! resamples by the same formulas.
+//!
+//! Appended groups, opt-in by name (not part of `all`), their columns after
+//! the study's: [`readability_all`] (every textstat formula), [`lexdiv`]
+//! (lexicalrichness measures and size-fair `types_at_n`) and [`diversity`]
+//! (compression ratios, n-gram diversity, self-repetition, homogenization,
+//! distinct-n, near-duplicates); [`extended`] holds their common pieces.
 
 pub mod depth;
+pub mod diversity;
 pub mod entropy;
+pub mod extended;
 pub mod items;
 pub mod lengths;
+pub mod lexdiv;
 pub mod readability;
+pub mod readability_all;
 pub mod types;
 
 use std::str::FromStr;
@@ -45,6 +55,8 @@ pub struct Context<'a> {
     pub entropy_norm: entropy::Norm,
     /// Keep the lowercased vocabulary (for profiles), not only type counts.
     pub vocabulary: bool,
+    /// Options of the appended groups.
+    pub extended: extended::ExtOptions,
 }
 
 /// Which metric groups to compute.
@@ -60,6 +72,12 @@ pub struct Groups {
     pub syntax: bool,
     /// POS-family entropy (needs the tagger).
     pub entropy: bool,
+    /// Every textstat readability formula (appended group).
+    pub readability_all: bool,
+    /// Lexical diversity (appended group).
+    pub lexdiv: bool,
+    /// Dataset diversity (appended group).
+    pub diversity: bool,
 }
 
 impl Default for Groups {
@@ -70,6 +88,9 @@ impl Default for Groups {
             lengths: true,
             syntax: true,
             entropy: true,
+            readability_all: false,
+            lexdiv: false,
+            diversity: false,
         }
     }
 }
@@ -83,7 +104,9 @@ impl Groups {
 
 impl FromStr for Groups {
     type Err = Error;
-    /// A comma list: `readability`, `types`, `lengths`, or `all`.
+    /// A comma list: `readability`, `types`, `lengths`, `syntax`, `entropy`,
+    /// `all` (those five), `readability_all`, `lexdiv`, `diversity`,
+    /// `extended` (those three).
     fn from_str(s: &str) -> Result<Self, Error> {
         let mut g = Groups {
             readability: false,
@@ -91,10 +114,28 @@ impl FromStr for Groups {
             lengths: false,
             syntax: false,
             entropy: false,
+            readability_all: false,
+            lexdiv: false,
+            diversity: false,
         };
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             match part {
-                "all" => g = Groups::default(),
+                "all" => {
+                    let d = Groups::default();
+                    g.readability = true;
+                    g.types = true;
+                    g.lengths = true;
+                    g.syntax = d.syntax;
+                    g.entropy = d.entropy;
+                }
+                "readability_all" => g.readability_all = true,
+                "lexdiv" => g.lexdiv = true,
+                "diversity" => g.diversity = true,
+                "extended" => {
+                    g.readability_all = true;
+                    g.lexdiv = true;
+                    g.diversity = true;
+                }
                 "readability" => g.readability = true,
                 "types" => g.types = true,
                 "lengths" => g.lengths = true,
@@ -102,7 +143,7 @@ impl FromStr for Groups {
                 "entropy" => g.entropy = true,
                 other => {
                     return Err(Error::Usage(format!(
-                        "unknown metric group `{other}` (known: readability, types, lengths, syntax, entropy, all)"
+                        "unknown metric group `{other}` (known: readability, types, lengths, syntax, entropy, all, readability_all, lexdiv, diversity, extended)"
                     )))
                 }
             }
@@ -126,6 +167,15 @@ pub struct Accumulator {
     pub depth: depth::Depth,
     /// POS-family word counts.
     pub entropy: entropy::Entropy,
+    /// Position key of the next item added (see [`extended`]); the
+    /// analysis sets it per chunk so that keys sort in corpus order.
+    pub key: u64,
+    /// Every readability formula.
+    pub readability_all: readability_all::State,
+    /// Lexical diversity.
+    pub lexdiv: lexdiv::State,
+    /// Dataset diversity.
+    pub diversity: diversity::State,
 }
 
 impl Accumulator {
@@ -145,6 +195,17 @@ impl Accumulator {
     fn add_inner(&mut self, doc: &Doc, cx: &Context, mut item: Option<&mut items::ItemStats>) {
         let groups = cx.groups;
         self.items += 1;
+        let key = self.key;
+        self.key += 1;
+        if groups.readability_all {
+            self.readability_all.add(key, doc, cx);
+        }
+        if groups.lexdiv {
+            self.lexdiv.add(key, doc, cx);
+        }
+        if groups.diversity {
+            self.diversity.add(key, doc, cx);
+        }
         if groups.readability {
             match item.as_deref_mut() {
                 Some(it) => {
@@ -198,6 +259,9 @@ impl Accumulator {
         self.lengths.merge(&other.lengths);
         self.depth.merge(&other.depth);
         self.entropy.merge(other.entropy);
+        self.readability_all.merge(other.readability_all);
+        self.lexdiv.merge(other.lexdiv);
+        self.diversity.merge(other.diversity);
     }
 
     /// The finished metrics.
@@ -231,7 +295,24 @@ impl Accumulator {
             entropy_vb: ent(1),
             entropy_ad: ent(2),
             depth_hist: groups.syntax.then(|| self.depth.hist.clone()),
+            extended: self.extended(cx),
         }
+    }
+
+    /// The appended groups' columns, in group order.
+    pub fn extended(&self, cx: &Context) -> extended::Extended {
+        let g = cx.groups;
+        let mut columns = Vec::new();
+        if g.readability_all {
+            columns.extend(self.readability_all.columns(cx));
+        }
+        if g.lexdiv {
+            columns.extend(self.lexdiv.columns(cx));
+        }
+        if g.diversity {
+            columns.extend(self.diversity.columns(cx));
+        }
+        extended::Extended { columns }
     }
 }
 
@@ -274,6 +355,9 @@ pub struct Summary {
     pub entropy_ad: Option<f64>,
     /// Sentences per depth.
     pub depth_hist: Option<std::collections::BTreeMap<u32, u64>>,
+    /// The appended groups' columns (after the fixed ones).
+    #[serde(flatten)]
+    pub extended: extended::Extended,
 }
 
 impl Summary {

@@ -187,6 +187,7 @@ impl Profile {
             entropy_vb: has_syntax.then(|| e.entropy(1, base, norm)),
             entropy_ad: has_syntax.then(|| e.entropy(2, base, norm)),
             depth_hist: has_syntax.then(|| self.depth_hist.clone()),
+            extended: Default::default(),
         }
     }
 

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub mod output;
+pub mod shard;
 
 use crate::corpus::{self, CorpusSpec, Item, ReadOptions, ReadReport};
 use crate::doc::Doc;
@@ -177,7 +178,7 @@ pub fn analyze_spec(
     settings: &Settings,
     quiet: bool,
 ) -> Result<CorpusResult> {
-    run_spec(spec, opts, settings, quiet, None)
+    run_spec(spec, opts, settings, quiet, None, None)
 }
 
 /// [`analyze_spec`], also keeping every item's own contribution to the
@@ -189,7 +190,7 @@ pub fn analyze_spec_items(
     quiet: bool,
 ) -> Result<(CorpusResult, ItemTable)> {
     let mut table = ItemTable::default();
-    let r = run_spec(spec, opts, settings, quiet, Some(&mut table))?;
+    let r = run_spec(spec, opts, settings, quiet, Some(&mut table), None)?;
     Ok((r, table))
 }
 
@@ -219,6 +220,7 @@ fn run_spec(
     settings: &Settings,
     quiet: bool,
     table: Option<&mut ItemTable>,
+    shard: Option<shard::Shard>,
 ) -> Result<CorpusResult> {
     let cx = settings.context()?;
     let counter = Arc::new(AtomicU64::new(0));
@@ -316,8 +318,14 @@ fn run_spec(
         collect(in_flight, MAX_IN_FLIGHT);
         pb.set_message(format!("{items} items"));
     };
+    // items the reader yielded, the shard's and the others' (shard::Shard)
+    let mut position = 0u64;
     let report: ReadReport =
         corpus::read_spec(spec, opts, Some(counter.clone()), &mut |item: Item| {
+            position += 1;
+            if shard.is_some_and(|s| !s.takes(position - 1)) {
+                return Ok(());
+            }
             chunk.push(item.text);
             if chunk.ends.len() >= CHUNK_ITEMS || chunk.buf.len() >= CHUNK_BYTES {
                 submit(&mut chunk, &mut in_flight, &mut items, false);
@@ -343,7 +351,8 @@ fn run_spec(
     if let Some(e) = failed.lock().ok().and_then(|mut f| f.take()) {
         return Err(e);
     }
-    if total.items == 0 {
+    // an empty shard is fine, an empty corpus is not
+    if position == 0 {
         let loc = Location::file(&spec.paths[0]).with_field(spec.field.as_deref());
         let why = if report.skipped > 0 {
             format!(

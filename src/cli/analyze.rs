@@ -6,9 +6,10 @@ use std::path::PathBuf;
 use clap::{Args, Subcommand};
 
 use super::{choice, set_threads};
-use crate::analyze::{analyze_spec, output, CorpusResult, Settings};
+use crate::analyze::shard::{analyze_shard, Shard};
+use crate::analyze::{output, CorpusResult, Settings};
 use crate::corpus::{CorpusSpec, Format, Per, ReadOptions, Role, StepsText};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::Groups;
 use crate::syntax::tree::TreeStyle;
@@ -102,6 +103,12 @@ pub struct AnalyzeArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Analyse only shard I of N (0 <= I < N): item k of the reader is in shard k % N.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
+    /// Write the corpus's profile (for `corplex merge`) to FILE; one SPEC only.
+    #[arg(long, value_name = "FILE")]
+    pub profile_out: Option<PathBuf>,
     /// Reader options.
     #[command(flatten)]
     pub read: ReadArgs,
@@ -115,14 +122,22 @@ impl AnalyzeArgs {
             tree_style: self.tree_style,
             entropy_base: self.entropy_base,
             entropy_norm: self.entropy_norm,
-            vocabulary: false,
+            vocabulary: self.profile_out.is_some(),
             pipeline: self.tagger.parse()?,
         })
     }
 }
 
-/// Analyze the corpora of `analyze` and return the per-corpus results.
+/// Analyze the corpora of `analyze` (the `--shard` of each) and return the
+/// per-corpus results; with `--profile-out` and one SPEC, also write its
+/// profile.
 pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
+    if args.profile_out.is_some() && args.specs.len() != 1 {
+        return Err(Error::Usage(format!(
+            "--profile-out writes one corpus's profile: give one SPEC, not {}",
+            args.specs.len()
+        )));
+    }
     let settings = args.settings()?;
     let opts = args.read.options()?;
     let specs: Vec<CorpusSpec> = args
@@ -130,13 +145,19 @@ pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
         .iter()
         .map(|s| s.parse())
         .collect::<Result<_>>()?;
-    specs
+    let results = specs
         .iter()
-        .map(|s| analyze_spec(s, &opts, &settings, args.quiet))
-        .collect()
+        .map(|s| analyze_shard(s, &opts, &settings, args.shard, args.quiet))
+        .collect::<Result<Vec<_>>>()?;
+    if let (Some(path), [spec], [result]) = (&args.profile_out, &specs[..], &results[..]) {
+        let p = crate::report::shards::profile_of(result, spec, &opts, &settings, args.shard)?;
+        crate::io::write_atomic(path, p.to_json().as_bytes())?;
+    }
+    Ok(results)
 }
 
-/// Run `corplex analyze`: the table (or JSON) on stdout, the files in `--out`.
+/// Run `corplex analyze`: the table (or JSON) on stdout, the files in `--out`
+/// (and the profile in `--profile-out`).
 pub fn run(args: &AnalyzeArgs) -> Result<()> {
     set_threads(args.threads);
     let results = analyze(args)?;

@@ -5,6 +5,7 @@
 //! - `mod.rs`: [`Cli`], [`Command`], the dispatch [`run`], [`set_threads`]
 //!   and [`choice`] (a library enum's names as possible values);
 //! - [`analyze`] for `analyze`, the reader flags and `syllables`;
+//! - [`merge`] for `merge` (shard profiles into `analyze`'s output);
 //! - [`syntax`] for `syntax train|eval|parse|clusters`;
 //! - [`report`] for `report` (and `compare`);
 //! - [`bench`] for `bench`;
@@ -19,6 +20,7 @@ pub mod bench;
 pub mod generate;
 #[cfg(feature = "planning")]
 pub mod lm;
+pub mod merge;
 pub mod report;
 #[cfg(feature = "planning")]
 pub mod serve;
@@ -50,6 +52,8 @@ pub struct Cli {
 pub enum Command {
     /// Measure corpora: Flesch–Kincaid grade, word types, sentence lengths, tree depth, POS-family entropy.
     Analyze(AnalyzeArgs),
+    /// Merge shard profiles (`analyze --shard I/N --profile-out`) into the whole corpus's metrics.
+    Merge(merge::MergeArgs),
     /// Build the syllable table from the CMU Pronouncing Dictionary.
     Syllables {
         /// What to do with the table.
@@ -145,6 +149,7 @@ where
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Analyze(args) => analyze::run(&args),
+        Command::Merge(args) => merge::run(&args),
         Command::Syllables { action } => analyze::run_syllables(&action),
         Command::Syntax { action } => syntax::run(&action),
         Command::Report(args) => report::run(args),

@@ -6,8 +6,8 @@
 //! chance that any two of a billion distinct types collide is below
 //! 10⁻²⁰, so the counts are exact for any corpus a machine can hold.
 //! Lowercased keys are made only when a raw type is new to the set; the
-//! lowercased strings themselves (a profile's vocabulary) are kept only
-//! when asked for.
+//! strings themselves (a profile's vocabularies, lowercased and raw case)
+//! are kept only when asked for.
 
 use rustc_hash::FxHashSet;
 use xxhash_rust::xxh3::xxh3_128;
@@ -23,6 +23,8 @@ pub struct Types {
     pub lower: FxHashSet<u128>,
     /// The lowercased types' text, when kept (see [`Types::add`]).
     pub words: FxHashSet<String>,
+    /// The raw-case types' text, when kept (see [`Types::add`]).
+    pub raw_words: FxHashSet<String>,
 }
 
 /// The key of a type's text.
@@ -54,7 +56,7 @@ pub fn lower_key(s: &str) -> u128 {
 
 impl Types {
     /// Add the non-punctuation tokens of a document; with `keep_words`,
-    /// also collect the lowercased text of each new type.
+    /// also collect the text of each new type, lowercased and raw case.
     pub fn add(&mut self, doc: &Doc, keep_words: bool) {
         self.add_each(doc, keep_words, None);
     }
@@ -80,6 +82,7 @@ impl Types {
                     self.lower.insert(lower);
                     if keep_words {
                         self.words.insert(s.to_lowercase());
+                        self.raw_words.insert(s.to_string());
                     }
                 }
                 if let Some(f) = each.as_mut() {
@@ -97,6 +100,7 @@ impl Types {
         self.raw.extend(o.raw);
         self.lower.extend(o.lower);
         self.words.extend(o.words);
+        self.raw_words.extend(o.raw_words);
     }
 
     /// Number of raw-case types.
@@ -175,6 +179,8 @@ mod tests {
         assert_eq!(t.lower_len(), 5);
         assert_eq!(t.words.len(), 5);
         assert!(t.words.contains("éclair"));
+        assert_eq!(t.raw_words.len(), 10);
+        assert!(t.raw_words.contains("ÉCLAIR"));
     }
 
     #[test]

@@ -10,6 +10,7 @@ pub mod compare;
 pub mod plots;
 pub mod profile;
 pub mod registry;
+pub mod shards;
 pub mod stats;
 pub mod tables;
 

@@ -1,19 +1,33 @@
 //! Profiles: a small JSON summary of a corpus from which every metric can be
 //! recomputed — readability counts, sentence-length moments, the depth
-//! histogram, word counts per POS family, type counts and the lowercased
-//! vocabulary (for overlap). `compare` uses a profile when the raw corpus is
-//! absent.
+//! histogram, word counts per POS family, type counts and the vocabularies,
+//! lowercased (for overlap) and raw case. `compare` uses a profile when the
+//! raw corpus is absent.
+//!
+//! Profiles of the shards of one corpus ([`crate::analyze::shard`]) merge
+//! exactly ([`Profile::merge`]): every field is an integer count, a
+//! histogram, a word-count map or a sorted set, so the merge of all `N`
+//! shards is the profile of one run over the whole corpus, field for field
+//! (its JSON is byte-identical), and so is every metric recomputed from it.
+//!
+//! Format 2 added `format`, `metrics`, `tagger`, `reader`, `shards`,
+//! `skipped`, `skipped_at` and `vocabulary_raw`; a format-1 profile (no
+//! `format` field) still loads, with the defaults of `corplex report`, but
+//! does not merge (it has no raw-case vocabulary).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::analyze::shard::Shard;
+use crate::corpus::ReadOptions;
 use crate::error::{Error, Location, Result};
 use crate::metrics::entropy::{Base, Entropy, Norm};
 use crate::metrics::readability::Counts;
-use crate::metrics::{depth::Depth, lengths::Lengths, Accumulator, Summary};
+use crate::metrics::{depth::Depth, lengths::Lengths, Accumulator, Groups, Summary};
 use crate::syntax::tree::TreeStyle;
+use crate::syntax::PipelineChoice;
 
 /// A corpus profile.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -46,6 +60,118 @@ pub struct Profile {
     pub family_counts: BTreeMap<String, BTreeMap<String, u64>>,
     /// Lowercased word types, sorted.
     pub vocabulary: Vec<String>,
+    /// Profile format ([`PROFILE_FORMAT`] for new profiles; 1 when absent).
+    #[serde(default = "format_one")]
+    pub format: u32,
+    /// Metric groups computed (`readability`, `types`, `lengths`, `syntax`,
+    /// `entropy`); the others' fields are zero or empty.
+    #[serde(default = "all_groups")]
+    pub metrics: Vec<String>,
+    /// The POS tagger behind depth and entropy (`perceptron` or `bert:DIR`).
+    #[serde(default = "perceptron")]
+    pub tagger: String,
+    /// The reader options the corpus was read with ([`reader_key`]).
+    #[serde(default = "default_reader")]
+    pub reader: String,
+    /// The shards of the corpus this profile holds; absent for the whole
+    /// corpus.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shards: Option<Shards>,
+    /// Malformed records skipped while reading (`--skip-bad`); every shard
+    /// reads, and skips, the same records.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub skipped: u64,
+    /// Where the first skipped records were.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub skipped_at: Vec<String>,
+    /// Raw-case word types, sorted.
+    #[serde(default)]
+    pub vocabulary_raw: Vec<String>,
+}
+
+/// The profile format written by this version.
+pub const PROFILE_FORMAT: u32 = 2;
+
+fn format_one() -> u32 {
+    1
+}
+
+fn perceptron() -> String {
+    "perceptron".into()
+}
+
+fn default_reader() -> String {
+    reader_key(&ReadOptions::default())
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
+
+/// The names of the metric groups, in [`Groups`]' field order.
+const GROUP_NAMES: [&str; 5] = ["readability", "types", "lengths", "syntax", "entropy"];
+
+fn all_groups() -> Vec<String> {
+    GROUP_NAMES.iter().map(|g| g.to_string()).collect()
+}
+
+/// The names of the groups `g` computes.
+pub fn group_names(g: &Groups) -> Vec<String> {
+    let on = [g.readability, g.types, g.lengths, g.syntax, g.entropy];
+    GROUP_NAMES
+        .iter()
+        .zip(on)
+        .filter(|(_, on)| *on)
+        .map(|(n, _)| n.to_string())
+        .collect()
+}
+
+/// The reader options that decide which items a corpus yields, as one
+/// line (`format=auto role=all steps_text=plain per=episode skip_bad=false
+/// max_record_bytes=16777216`): shards merge only when read alike.
+pub fn reader_key(o: &ReadOptions) -> String {
+    let format = o
+        .format
+        .map(|f| format!("{f:?}").to_lowercase())
+        .unwrap_or_else(|| "auto".into());
+    format!(
+        "format={format} role={} steps_text={} per={} skip_bad={} max_record_bytes={}",
+        o.role, o.steps_text, o.per, o.skip_bad, o.max_record_bytes
+    )
+}
+
+/// The `--tagger` text of a pipeline choice (`perceptron`, `bert:DIR`).
+pub fn tagger_key(p: &PipelineChoice) -> String {
+    match p {
+        PipelineChoice::Perceptron => perceptron(),
+        PipelineChoice::Bert(dir) => format!("bert:{}", dir.display()),
+    }
+}
+
+/// The shards of one corpus a profile holds.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
+pub struct Shards {
+    /// Number of shards the corpus was split into.
+    pub count: u32,
+    /// The shards held, sorted, each below `count`.
+    pub indices: Vec<u32>,
+}
+
+impl Shards {
+    /// The set holding one shard; `None` for `0/1` (the whole corpus).
+    pub fn of(shard: Shard) -> Option<Shards> {
+        (shard.count > 1).then(|| Shards {
+            count: shard.count,
+            indices: vec![shard.index],
+        })
+    }
+
+    /// The shards of `0..count` not held, in order.
+    pub fn missing(&self) -> Vec<u32> {
+        (0..self.count)
+            .filter(|i| self.indices.binary_search(i).is_err())
+            .collect()
+    }
 }
 
 /// Readability counts.
@@ -86,7 +212,9 @@ pub struct TypeCounts {
 const FAMILY_KEYS: [&str; 3] = ["NN", "VB", "AD"];
 
 impl Profile {
-    /// The profile of an accumulated corpus.
+    /// The profile of an accumulated corpus, with `corplex report`'s
+    /// settings (every group, the perceptron tagger, default reader
+    /// options, the whole corpus); set the fields that differ.
     pub fn from_accumulator(
         acc: &Accumulator,
         id: &str,
@@ -99,6 +227,8 @@ impl Profile {
         let l = &acc.lengths;
         let mut vocabulary: Vec<String> = acc.types.words.iter().cloned().collect();
         vocabulary.sort_unstable();
+        let mut vocabulary_raw: Vec<String> = acc.types.raw_words.iter().cloned().collect();
+        vocabulary_raw.sort_unstable();
         let family_counts = FAMILY_KEYS
             .iter()
             .zip(&acc.entropy.counts)
@@ -137,7 +267,230 @@ impl Profile {
             entropy_tokens: acc.entropy.tokens,
             family_counts,
             vocabulary,
+            format: PROFILE_FORMAT,
+            metrics: all_groups(),
+            tagger: perceptron(),
+            reader: default_reader(),
+            shards: None,
+            skipped: 0,
+            skipped_at: Vec::new(),
+            vocabulary_raw,
         }
+    }
+
+    /// The metric groups the profile holds (every group if its `metrics`
+    /// names are unknown; [`Profile::load`] rejects those).
+    pub fn groups(&self) -> Groups {
+        self.metrics.join(",").parse().unwrap_or_default()
+    }
+
+    /// Whether the profile covers the whole corpus (not some shards of it).
+    pub fn is_complete(&self) -> bool {
+        self.shards.is_none()
+    }
+
+    /// Merge the profile of other shards of the same corpus into this one,
+    /// exactly: counts and histograms add, vocabularies unite, shard sets
+    /// unite. The result does not depend on the order or grouping of the
+    /// merges; once every shard is in, it equals the profile of one run
+    /// over the whole corpus (`shards` becomes absent).
+    ///
+    /// A usage error (and `self` unchanged) when the two are not disjoint
+    /// shards of one corpus read and measured alike: a format other than
+    /// [`PROFILE_FORMAT`] or another corplex version, a different `id`,
+    /// `label`, `group`, `spec`, `tree_style`, `metrics`, `tagger`,
+    /// `reader` or skipped records, a different shard count, a shard in
+    /// both, a whole-corpus profile, vocabularies that do not match their
+    /// counts, or a count that would overflow.
+    pub fn merge(&mut self, other: &Profile) -> Result<()> {
+        let fail = |field: &str, msg: String| {
+            Error::Usage(format!("cannot merge profiles: field `{field}`: {msg}"))
+        };
+        for p in [&*self, other] {
+            if p.format != PROFILE_FORMAT {
+                return Err(fail(
+                    "format",
+                    format!(
+                        "profile `{}` is format {}, this corplex merges format {PROFILE_FORMAT} (make it again)",
+                        p.id, p.format
+                    ),
+                ));
+            }
+            if let Err((field, msg)) = p.check() {
+                return Err(fail(field, msg));
+            }
+            let g = p.groups();
+            if g.types
+                && (p.vocabulary.len() as u64 != p.types.lower
+                    || p.vocabulary_raw.len() as u64 != p.types.raw)
+            {
+                return Err(fail(
+                    "vocabulary",
+                    format!(
+                        "profile `{}` holds type counts without their vocabularies",
+                        p.id
+                    ),
+                ));
+            }
+        }
+        let same = |field: &str, a: &dyn std::fmt::Debug, b: &dyn std::fmt::Debug| {
+            let (a, b) = (format!("{a:?}"), format!("{b:?}"));
+            if a == b {
+                Ok(())
+            } else {
+                Err(fail(
+                    field,
+                    format!("{b} differs from {a} (not shards of one corpus read alike)"),
+                ))
+            }
+        };
+        same("id", &self.id, &other.id)?;
+        same("label", &self.label, &other.label)?;
+        same("group", &self.group, &other.group)?;
+        same("spec", &self.spec, &other.spec)?;
+        same("corplex", &self.corplex, &other.corplex)?;
+        same("tree_style", &self.tree_style, &other.tree_style)?;
+        same("metrics", &self.metrics, &other.metrics)?;
+        same("tagger", &self.tagger, &other.tagger)?;
+        same("reader", &self.reader, &other.reader)?;
+        same("skipped", &self.skipped, &other.skipped)?;
+        same("skipped_at", &self.skipped_at, &other.skipped_at)?;
+        let (Some(a), Some(b)) = (&self.shards, &other.shards) else {
+            return Err(fail(
+                "shards",
+                format!(
+                    "a profile of the whole corpus `{}` merges with nothing (its shards are all in)",
+                    self.id
+                ),
+            ));
+        };
+        if a.count != b.count {
+            return Err(fail(
+                "shards",
+                format!("shards of {} and shards of {} do not mix", a.count, b.count),
+            ));
+        }
+        if let Some(i) = a
+            .indices
+            .iter()
+            .find(|i| b.indices.binary_search(i).is_ok())
+        {
+            return Err(fail(
+                "shards",
+                format!("shard {i}/{} is in both profiles", a.count),
+            ));
+        }
+        let overflow = |field: &str| fail(field, "the sum overflows".into());
+        let add = |x: u64, y: u64, field: &str| x.checked_add(y).ok_or_else(|| overflow(field));
+        let mut m = self.clone();
+        m.items = add(m.items, other.items, "items")?;
+        let (r, o) = (&mut m.readability, &other.readability);
+        r.pieces = add(r.pieces, o.pieces, "readability.pieces")?;
+        r.short_pieces = add(r.short_pieces, o.short_pieces, "readability.short_pieces")?;
+        r.words = add(r.words, o.words, "readability.words")?;
+        r.syllables = add(r.syllables, o.syllables, "readability.syllables")?;
+        let (l, o) = (&mut m.lengths, &other.lengths);
+        l.n = add(l.n, o.n, "lengths.n")?;
+        l.sum = add(l.sum, o.sum, "lengths.sum")?;
+        l.tokens = add(l.tokens, o.tokens, "lengths.tokens")?;
+        l.sum_sq = l
+            .sum_sq
+            .checked_add(o.sum_sq)
+            .ok_or_else(|| overflow("lengths.sum_sq"))?;
+        for (d, n) in &other.depth_hist {
+            let slot = m.depth_hist.entry(*d).or_default();
+            *slot = add(*slot, *n, "depth_hist")?;
+        }
+        m.entropy_tokens = add(m.entropy_tokens, other.entropy_tokens, "entropy_tokens")?;
+        for (fam, words) in &other.family_counts {
+            let mine = m.family_counts.entry(fam.clone()).or_default();
+            for (w, c) in words {
+                let slot = mine.entry(w.clone()).or_default();
+                *slot = add(*slot, *c, "family_counts")?;
+            }
+        }
+        m.vocabulary = union_sorted(&m.vocabulary, &other.vocabulary);
+        m.vocabulary_raw = union_sorted(&m.vocabulary_raw, &other.vocabulary_raw);
+        m.types = TypeCounts {
+            lower: m.vocabulary.len() as u64,
+            raw: m.vocabulary_raw.len() as u64,
+        };
+        let indices = union_sorted(&a.indices, &b.indices);
+        m.shards = (indices.len() < a.count as usize).then_some(Shards {
+            count: a.count,
+            indices,
+        });
+        *self = m;
+        Ok(())
+    }
+
+    /// The shape a loaded profile must have: known metric names and family
+    /// keys, strictly sorted vocabularies whose sizes are the type counts
+    /// (or empty), a shard set of sorted distinct indices below its count.
+    /// The error names the field.
+    fn check(&self) -> std::result::Result<(), (&'static str, String)> {
+        if self.format > PROFILE_FORMAT {
+            return Err((
+                "format",
+                format!(
+                    "format {} is newer than this corplex reads ({PROFILE_FORMAT})",
+                    self.format
+                ),
+            ));
+        }
+        if let Some(m) = self
+            .metrics
+            .iter()
+            .find(|m| !GROUP_NAMES.contains(&m.as_str()))
+        {
+            return Err((
+                "metrics",
+                format!(
+                    "unknown metric group `{m}` (known: {})",
+                    GROUP_NAMES.join(", ")
+                ),
+            ));
+        }
+        if let Some(k) = self
+            .family_counts
+            .keys()
+            .find(|k| !FAMILY_KEYS.contains(&k.as_str()))
+        {
+            return Err((
+                "family_counts",
+                format!("unknown family `{k}` (known: NN, VB, AD)"),
+            ));
+        }
+        let sorted = |v: &[String]| v.windows(2).all(|w| w[0] < w[1]);
+        for (field, v, n) in [
+            ("vocabulary", &self.vocabulary, self.types.lower),
+            ("vocabulary_raw", &self.vocabulary_raw, self.types.raw),
+        ] {
+            if !sorted(v) {
+                return Err((field, "not sorted, or a type repeats".into()));
+            }
+            if self.format >= 2 && !v.is_empty() && v.len() as u64 != n {
+                return Err((field, format!("{} types, but the count says {n}", v.len())));
+            }
+        }
+        if let Some(s) = &self.shards {
+            if s.count == 0 || s.indices.is_empty() {
+                return Err((
+                    "shards",
+                    "no shard: count and indices must be at least 1".into(),
+                ));
+            }
+            if !s.indices.windows(2).all(|w| w[0] < w[1]) {
+                return Err(("shards", "indices not sorted, or one repeats".into()));
+            }
+            if let Some(i) = s.indices.iter().find(|&&i| i >= s.count) {
+                return Err((
+                    "shards",
+                    format!("shard {i} of {} (must be below {})", s.count, s.count),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Every metric, recomputed from the profile.
@@ -167,38 +520,53 @@ impl Profile {
             }
         }
         let (dm, dv) = d.mean_var();
-        let has_syntax = !self.depth_hist.is_empty();
+        // the groups of the profile, as `Accumulator::summary` has them; a
+        // format-1 profile names no groups: depth and entropy when it has
+        // a depth histogram
+        let g = self.groups();
+        let (syntax, entropy) = if self.format >= 2 {
+            (g.syntax, g.entropy)
+        } else {
+            let has = !self.depth_hist.is_empty();
+            (has, has)
+        };
         Summary {
             corpus: self.id.clone(),
             items: self.items,
-            sentences: Some(r.sentences()),
-            words: Some(r.words),
-            syllables: Some(r.syllables),
-            kincaid: Some(r.kincaid()),
-            types: Some(self.types.lower),
-            types_raw: Some(self.types.raw),
-            words_per_sentence: Some(l.mean()),
-            words_per_sentence_var: Some(l.var_pop()),
-            doc_sentences: Some(l.n),
-            tokens: Some(l.tokens),
-            depth_mean: has_syntax.then_some(dm),
-            depth_var: has_syntax.then_some(dv),
-            entropy_nn: has_syntax.then(|| e.entropy(0, base, norm)),
-            entropy_vb: has_syntax.then(|| e.entropy(1, base, norm)),
-            entropy_ad: has_syntax.then(|| e.entropy(2, base, norm)),
-            depth_hist: has_syntax.then(|| self.depth_hist.clone()),
+            sentences: g.readability.then(|| r.sentences()),
+            words: g.readability.then_some(r.words),
+            syllables: g.readability.then_some(r.syllables),
+            kincaid: g.readability.then(|| r.kincaid()),
+            types: g.types.then_some(self.types.lower),
+            types_raw: g.types.then_some(self.types.raw),
+            words_per_sentence: g.lengths.then(|| l.mean()),
+            words_per_sentence_var: g.lengths.then(|| l.var_pop()),
+            doc_sentences: g.lengths.then_some(l.n),
+            tokens: g.lengths.then_some(l.tokens),
+            depth_mean: syntax.then_some(dm),
+            depth_var: syntax.then_some(dv),
+            entropy_nn: entropy.then(|| e.entropy(0, base, norm)),
+            entropy_vb: entropy.then(|| e.entropy(1, base, norm)),
+            entropy_ad: entropy.then(|| e.entropy(2, base, norm)),
+            depth_hist: syntax.then(|| self.depth_hist.clone()),
         }
     }
 
-    /// Read a profile.
+    /// Read a profile: an input error naming the file and the line (JSON
+    /// syntax, a missing or mistyped field) or the field (a malformed
+    /// vocabulary, metric group or shard set).
     pub fn load(path: &Path) -> Result<Profile> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        serde_json::from_str(&text).map_err(|e| {
+        let p: Profile = serde_json::from_str(&text).map_err(|e| {
             Error::input(
                 Location::file(path).at_line(e.line() as u64),
                 format!("not a corplex profile: {e}"),
             )
-        })
+        })?;
+        p.check().map_err(|(field, msg)| {
+            Error::input(Location::file(path).with_field(Some(field)), msg)
+        })?;
+        Ok(p)
     }
 
     /// The profile as pretty, deterministic JSON.
@@ -207,4 +575,30 @@ impl Profile {
         s.push('\n');
         s
     }
+}
+
+/// The sorted union of two strictly sorted lists.
+fn union_sorted<T: Ord + Clone>(a: &[T], b: &[T]) -> Vec<T> {
+    let mut out = Vec::with_capacity(a.len().max(b.len()));
+    let (mut i, mut j) = (0, 0);
+    while i < a.len() && j < b.len() {
+        match a[i].cmp(&b[j]) {
+            std::cmp::Ordering::Less => {
+                out.push(a[i].clone());
+                i += 1;
+            }
+            std::cmp::Ordering::Greater => {
+                out.push(b[j].clone());
+                j += 1;
+            }
+            std::cmp::Ordering::Equal => {
+                out.push(a[i].clone());
+                i += 1;
+                j += 1;
+            }
+        }
+    }
+    out.extend_from_slice(&a[i..]);
+    out.extend_from_slice(&b[j..]);
+    out
 }

@@ -18,7 +18,9 @@ use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Location, Result};
 use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::Accumulator;
-use crate::report::profile::{group_names, reader_key, tagger_key, Profile, Shards};
+use crate::report::profile::{
+    group_names, reader_key, tagger_key, Profile, Shards, PROFILE_FORMAT,
+};
 
 /// The `reader` of a profile made from texts in memory.
 pub const TEXTS_READER: &str = "texts";
@@ -151,7 +153,7 @@ pub fn corpus_result(p: &Profile, base: Base, norm: Norm) -> CorpusResult {
 /// Load profile files and merge those of each corpus (by id, in the order
 /// the corpora first appear): one profile per corpus. Errors name the
 /// file: an unreadable or malformed one (with the line for JSON errors),
-/// or one that does not merge with the files before it (see
+/// one of another format, or one that does not merge with the files before it (see
 /// [`Profile::merge`]). Whether every shard is in is left to the caller
 /// ([`Profile::is_complete`]). A progress bar counts the files unless
 /// `quiet`.
@@ -165,6 +167,15 @@ pub fn merge_files(paths: &[PathBuf], quiet: bool) -> Result<Vec<Profile>> {
     let mut merged: Vec<Profile> = Vec::new();
     for path in paths {
         let p = Profile::load(path)?;
+        if p.format != PROFILE_FORMAT {
+            return Err(Error::input(
+                Location::file(path).with_field(Some("format")),
+                format!(
+                    "a format-{} profile does not merge (this corplex merges format {PROFILE_FORMAT}: make it again)",
+                    p.format
+                ),
+            ));
+        }
         match merged.iter_mut().find(|m| m.id == p.id) {
             Some(m) => m
                 .merge(&p)

@@ -1,0 +1,232 @@
+//! The `lexdiv` group: parity with lexicalrichness 0.5.1 on every shared
+//! corpus (`../shared/peers/results-diversity/*.json`, each value within
+//! 1e-6 relative, an undefined value where the package raised), and
+//! `types_at_n`'s rarefaction and undefined values end to end.
+
+mod common;
+use common::{analyze_json, corplex, shared, write};
+
+/// The specs of `../shared/peers/run_diversity.sh` ($S corpora, $N nlp).
+const SPECS: &[(&str, &str)] = &[
+    ("rt1", "$S/rt1/fractal20220817_instructions_multinet.txt"),
+    ("bridge", "$S/bridge/bridge_oxe_instructions_multinet.txt"),
+    ("lt_sim", "$S/language_table/sim_instructions_block4.tsv,$S/language_table/sim_instructions_block8.tsv,$S/language_table/sim_instructions_nchoosek.tsv"),
+    ("language_table_play", "$S/language_table/play_instructions.tsv"),
+    ("robovqa_gt_answers", "$S/robovqa/robovqa_gt_answers_400.jsonl#gt_answer"),
+    ("lima_output", "$S/lima/lima.json#output"),
+    ("lima_instruction", "$S/lima/lima.json#instruction"),
+    ("lima_all", "$S/lima/lima.json#*"),
+    ("lima_test_prompts", "$S/lima/lima_test.jsonl#conversations.0"),
+    ("openx_misc", "$S/openx_misc/openx_other_instructions_multinet.jsonl#instruction"),
+    ("cost_sample_commands", "$S/cost/OUTPUT_SAMPLES.md#Command= (.*)"),
+    ("cost_sample_steps", r"$S/cost/OUTPUT_SAMPLES.md#Step \d+\. (.*?) \(ACTION"),
+    ("ud_ewt", "$N/ud_english_ewt/en_ewt-ud-train.conllu,$N/ud_english_ewt/en_ewt-ud-dev.conllu,$N/ud_english_ewt/en_ewt-ud-test.conllu"),
+];
+
+/// Peer results whose corpus corplex cannot read with the same spec, with
+/// the reason; the test checks that corplex still refuses them (so a new
+/// reader moves them into [`SPECS`]).
+const UNREADABLE: &[(&str, &str, &str)] = &[(
+    "ptb_sample",
+    "$N/ptb_sample_nltk/combined",
+    "a folder of Penn Treebank .mrg files: corplex has no bracketed-tree reader",
+)];
+
+fn expand(spec: &str, sh: &std::path::Path) -> String {
+    spec.replace("$S", &sh.join("corpora").display().to_string())
+        .replace("$N", &sh.join("nlp").display().to_string())
+}
+
+/// Our column → the package's key in `lexdiv.values`.
+const PEER_KEYS: &[(&str, &str)] = &[
+    ("ttr", "ttr"),
+    ("rttr", "rttr"),
+    ("cttr", "cttr"),
+    ("herdan", "Herdan"),
+    ("summer", "Summer"),
+    ("dugast", "Dugast"),
+    ("maas", "Maas"),
+    ("msttr", "msttr"),
+    ("mattr", "mattr"),
+    ("mtld", "mtld"),
+    ("hdd", "hdd"),
+];
+
+#[test]
+fn every_shared_corpus_matches_lexicalrichness() {
+    let sh = shared();
+    let dir = sh.join("peers/results-diversity");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.unwrap().path();
+            (p.extension()? == "json").then(|| p.file_stem().unwrap().to_string_lossy().into())
+        })
+        .collect();
+    names.sort();
+    assert!(names.len() >= 14, "peer results: {names:?}");
+    for (n, spec, why) in UNREADABLE {
+        let r = corplex(&[
+            "analyze",
+            "-q",
+            "--metrics",
+            "lexdiv",
+            &format!("{n}={}", expand(spec, &sh)),
+        ]);
+        assert_eq!(
+            r.status.code(),
+            Some(2),
+            "{n} is readable now ({why}): add it to SPECS"
+        );
+        names.retain(|x| x != n);
+    }
+    let mut args = vec!["--metrics".to_string(), "lexdiv".to_string()];
+    for n in &names {
+        let spec = SPECS
+            .iter()
+            .find(|(s, _)| s == n)
+            .unwrap_or_else(|| panic!("no spec for peer result {n}.json"))
+            .1;
+        args.push(format!("{n}={}", expand(spec, &sh)));
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let ours = analyze_json(&args);
+    assert_eq!(ours.len(), names.len());
+    let mut checked = 0;
+    for (o, n) in ours.iter().zip(&names) {
+        assert_eq!(o["corpus"], n.as_str());
+        let peer: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{n}.json"))).unwrap())
+                .unwrap();
+        assert_eq!(o["items"], peer["items"], "{n}: items");
+        let lx = &peer["lexdiv"];
+        assert_eq!(lx["version"], "0.5.1");
+        for (col, key) in PEER_KEYS {
+            let (a, b) = (&o[*col], &lx["values"][*key]);
+            match (a.as_f64(), b.as_f64()) {
+                (Some(a), Some(b)) => {
+                    assert!(
+                        (a - b).abs() <= 1e-6 * b.abs(),
+                        "{n}: {col} {a} vs lexicalrichness {b}"
+                    );
+                    checked += 1;
+                }
+                (None, None) => {
+                    assert!(
+                        o["undefined"][*col].is_string(),
+                        "{n}: {col} without reason"
+                    );
+                }
+                _ => panic!("{n}: {col} ours {a} vs lexicalrichness {b}"),
+            }
+        }
+        // types_at_n: the expected types of 1,000 tokens, at most the
+        // corpus's types and at least those of 42 (hdd × 42); undefined
+        // in a corpus of fewer tokens
+        let words = lx["values"]["words"].as_f64().unwrap();
+        let terms = lx["values"]["terms"].as_f64().unwrap();
+        match o["types_at_n"].as_f64() {
+            Some(t) => assert!(
+                words >= 1000.0 && t <= terms + 1e-9 && t >= 42.0 * o["hdd"].as_f64().unwrap(),
+                "{n}: types_at_n {t}"
+            ),
+            None => assert!(
+                words < 1000.0 && o["undefined"]["types_at_n"].is_string(),
+                "{n}: types_at_n undefined with {words} tokens"
+            ),
+        }
+    }
+    assert_eq!(checked, names.len() * PEER_KEYS.len());
+}
+
+#[test]
+fn types_at_n_follows_the_sample_size_and_is_undefined_below_it() {
+    let sh = shared();
+    let rt1 = format!(
+        "rt1={}",
+        sh.join("corpora/rt1/fractal20220817_instructions_multinet.txt")
+            .display()
+    );
+    let peer: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(sh.join("peers/results-diversity/rt1.json")).unwrap(),
+    )
+    .unwrap();
+    let words = peer["lexdiv"]["values"]["words"].as_u64().unwrap();
+    let terms = peer["lexdiv"]["values"]["terms"].as_f64().unwrap();
+    let at = |n: u64| {
+        let o = &analyze_json(&["--metrics", "lexdiv", "--types-at", &n.to_string(), &rt1])[0];
+        o["types_at_n"].as_f64()
+    };
+    // all the corpus's tokens: its types; one token: one type; 42: hdd × 42
+    assert_eq!(at(words), Some(terms));
+    assert!((at(1).unwrap() - 1.0).abs() < 1e-12);
+    let hdd = peer["lexdiv"]["values"]["hdd"].as_f64().unwrap();
+    assert!((at(42).unwrap() / 42.0 - hdd).abs() <= 1e-6 * hdd);
+    let (a, b) = (at(100).unwrap(), at(500).unwrap());
+    assert!(1.0 < a && a < b && b < terms, "{a} {b}");
+    // more than the corpus holds: null with the reason
+    let o = &analyze_json(&[
+        "--metrics",
+        "lexdiv",
+        "--types-at",
+        &(words + 1).to_string(),
+        &rt1,
+    ])[0];
+    assert!(o["types_at_n"].is_null());
+    let why = o["undefined"]["types_at_n"].as_str().unwrap();
+    assert!(why.contains(&words.to_string()), "{why}");
+}
+
+#[test]
+fn short_corpora_give_null_with_reasons_in_json_and_empty_csv_cells() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(
+        dir.path(),
+        "tiny.txt",
+        b"Pick up the red block.\nPut the block down\n",
+    );
+    let spec = format!("tiny={}", f.display());
+    let o = &analyze_json(&["--metrics", "lexdiv", &spec])[0];
+    // 9 tokens, 7 types: ttr and mtld defined, windows and draws not
+    assert_eq!(o["ttr"].as_f64(), Some(7.0 / 9.0));
+    for col in ["msttr", "mattr", "hdd", "types_at_n"] {
+        assert!(o[col].is_null(), "{col}");
+        assert!(
+            o["undefined"][col].as_str().unwrap().contains("9 tokens"),
+            "{col}"
+        );
+    }
+    let out = dir.path().join("out");
+    let r = corplex(&[
+        "analyze",
+        "-q",
+        "--metrics",
+        "lexdiv",
+        "--out",
+        out.to_str().unwrap(),
+        &spec,
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let cell = |c: &str| row[header.iter().position(|h| *h == c).unwrap()];
+    assert_eq!(cell("ttr"), (7.0f64 / 9.0).to_string());
+    assert_eq!(cell("mattr"), "");
+    assert!(!csv.contains("NaN") && !csv.contains("inf"));
+    let json = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+    assert!(json.contains("\"hdd\": null"), "{json}");
+}
+
+#[test]
+fn same_values_whatever_the_thread_count() {
+    let sh = shared();
+    let spec = format!(
+        "lima_instruction={}#instruction",
+        sh.join("corpora/lima/lima.json").display()
+    );
+    let one = analyze_json(&["--metrics", "lexdiv", "--threads", "1", &spec]);
+    let two = analyze_json(&["--metrics", "lexdiv", "--threads", "2", &spec]);
+    assert_eq!(one, two);
+}

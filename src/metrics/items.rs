@@ -17,7 +17,9 @@ use rustc_hash::{FxHashMap, FxHashSet};
 
 use super::depth::{self, Moments};
 use super::entropy::{self, Base, Norm};
+use super::extended::{Column, ExtOptions};
 use super::readability::Counts;
+use super::{lexdiv, Accumulator, Groups};
 
 /// One item's contribution to each accumulator.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -199,6 +201,57 @@ impl ItemTable {
             .iter()
             .map(|&(id, _)| self.keys[id as usize])
             .collect()
+    }
+}
+
+/// The appended groups of a corpus ([`super::extended`]), prepared once
+/// for their values on multisets of its items (`compare`'s bootstrap):
+/// each group recomputes its columns from the resampled items, every copy
+/// of an item in the item's place, by the same code as the corpus's own.
+///
+/// Bootstrapped columns ([`Appended::bootstrapped`]) are those whose
+/// sampling variability resampling items estimates: lexdiv's window and
+/// draw averages `msttr`, `mattr`, `mtld` and `hdd`. Type-count ratios
+/// (`ttr`, `rttr`, `cttr`, `herdan`, `summer`, `dugast`, `maas`) and
+/// `types_at_n` are size- and type-count-dependent, and a resample can
+/// only lose types (as with `types`), so they stay point values.
+#[derive(Debug, Clone, Default)]
+pub struct Appended {
+    lexdiv: Option<lexdiv::Prepared>,
+    types_at: u64,
+}
+
+impl Appended {
+    /// The appended groups of `acc` that `groups` computes.
+    pub fn new(acc: &Accumulator, groups: Groups, opts: &ExtOptions) -> Appended {
+        Appended {
+            lexdiv: groups.lexdiv.then(|| acc.lexdiv.prepare()),
+            types_at: opts.types_at,
+        }
+    }
+
+    /// Whether appended column `col` gets a bootstrap interval.
+    pub fn bootstrapped(col: &str) -> bool {
+        matches!(col, "msttr" | "mattr" | "mtld" | "hdd")
+    }
+
+    /// Whether any group is held.
+    pub fn is_empty(&self) -> bool {
+        self.lexdiv.is_none()
+    }
+
+    /// The bootstrapped columns of the multiset where item i appears
+    /// `w[i]` times.
+    pub fn resampled(&self, w: &[u32]) -> Vec<Column> {
+        let mut out = Vec::new();
+        if let Some(p) = &self.lexdiv {
+            out.extend(
+                p.columns(Some(w), self.types_at)
+                    .into_iter()
+                    .filter(|c| Self::bootstrapped(c.name)),
+            );
+        }
+        out
     }
 }
 

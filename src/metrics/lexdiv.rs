@@ -142,6 +142,23 @@ impl State {
         self.items.is_empty()
     }
 
+    /// Tokens held (lexicalrichness tokens, all items).
+    pub fn tokens(&self) -> usize {
+        self.tokens.len()
+    }
+
+    /// `types_at_n` at `n` tokens alone (the report's common sample size).
+    pub fn types_at(&self, n: u64) -> Val {
+        let mut counts: rustc_hash::FxHashMap<u128, u64> = Default::default();
+        for k in &self.tokens {
+            *counts.entry(*k).or_default() += 1;
+        }
+        let mut counts: Vec<u64> = counts.into_values().collect();
+        // the sum's order fixed, so the value is the same on every run
+        counts.sort_unstable();
+        rarefied(counts, self.tokens.len(), n)
+    }
+
     /// The tokens as dense ids, item by item in corpus order.
     pub fn prepare(&self) -> Prepared {
         let mut order: Vec<&(u64, usize, usize)> = self.items.iter().collect();
@@ -275,6 +292,18 @@ fn mtld_pass(ids: &[u32], rev: bool, terms: usize, stamp: &mut [u32]) -> f64 {
     words as f64 / factors
 }
 
+/// `types_at_n` of a corpus of `words` tokens whose types have the token
+/// counts `counts`: undefined below `n` tokens.
+fn rarefied(counts: impl IntoIterator<Item = u64>, words: usize, n: u64) -> Val {
+    if (words as u64) < n {
+        Val::Undefined(format!(
+            "{words} tokens, fewer than the types_at_n sample of {n}"
+        ))
+    } else {
+        Val::float(types_at_n(counts, n))
+    }
+}
+
 /// Every column of the token sequence `ids` (ids below `vocabulary`).
 fn measures(ids: &[u32], vocabulary: usize, types_at: u64) -> Vec<Column> {
     let mut counts = vec![0u64; vocabulary];
@@ -345,13 +374,7 @@ fn measures(ids: &[u32], vocabulary: usize, types_at: u64) -> Vec<Column> {
     } else {
         Val::float(types_at_n(present(), HDD_DRAWS) / HDD_DRAWS as f64)
     };
-    let rarefied = if (words as u64) < types_at {
-        undefined(format!(
-            "{words} tokens, fewer than the types_at_n sample of {types_at}"
-        ))
-    } else {
-        Val::float(types_at_n(present(), types_at))
-    };
+    let rarefied = rarefied(present(), words, types_at);
     let values = [
         Val::float(t / w),
         Val::float(t / w.sqrt()),
@@ -489,5 +512,15 @@ mod tests {
         assert_eq!(p.columns(Some(&[1, 1, 1]), 2), p.columns(None, 2));
         let twice = cols(&["a b c", "a b c", "f"], 2);
         assert_eq!(p.columns(Some(&[2, 0, 1]), 2), twice);
+        // the report's types_at_n alone: the same value
+        assert_eq!(st.tokens(), 6);
+        let all = p.columns(None, 4);
+        assert_eq!(
+            Some(&st.types_at(4)),
+            all.iter()
+                .find(|c| c.name == "types_at_n")
+                .map(|c| &c.value)
+        );
+        assert!(matches!(st.types_at(7), Val::Undefined(_)));
     }
 }

@@ -19,6 +19,14 @@
 //! corpus's word tokens). A profile holds no type frequencies, so a
 //! profile reference has no `types_at_n`.
 //!
+//! The appended groups computed here (`lexdiv`) follow the fixed metrics,
+//! their point values `analyze`'s; the columns resampling items estimates
+//! (`msttr`, `mattr`, `mtld`, `hdd`) get a bias-corrected interval, each
+//! resample recomputed by the group's own code on the resampled items in
+//! corpus order ([`Appended`]); the others are point values, and
+//! lexdiv's `types_at_n` gives way to the `types_at_n` above (same N for
+//! every corpus).
+//!
 //! Each corpus is read and analysed by `analyze`'s pipeline
 //! ([`analyze_spec_items`]), which keeps only each item's compact
 //! statistics ([`ItemTable`]) beside the accumulators: the point values are
@@ -35,7 +43,7 @@ use crate::analyze::{analyze_spec_items, Settings};
 use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
-use crate::metrics::items::ItemTable;
+use crate::metrics::items::{Appended, ItemTable};
 use crate::metrics::types::{lower_key, types_at_n};
 use crate::metrics::Summary;
 use crate::report::profile::Profile;
@@ -78,7 +86,7 @@ fn collect_items(
     spec: &CorpusSpec,
     opts: &ReadOptions,
     settings: &Settings,
-) -> Result<(ItemTable, Summary)> {
+) -> Result<(ItemTable, Summary, Appended)> {
     let (r, table) = analyze_spec_items(spec, opts, settings, true)?;
     if r.skipped > 0 {
         eprintln!(
@@ -88,7 +96,8 @@ fn collect_items(
             r.skipped_at.first().map(String::as_str).unwrap_or("?")
         );
     }
-    Ok((table, r.summary))
+    let appended = Appended::new(&r.accumulator, settings.groups, &settings.extended);
+    Ok((table, r.summary, appended))
 }
 
 const METRICS: [&str; 8] = [
@@ -159,18 +168,59 @@ fn metric_values(s: &Summary) -> [Option<f64>; 8] {
     ]
 }
 
+/// The appended groups' columns of `s` (all but those named like one of
+/// [`METRICS`]), with a bias-corrected interval for the bootstrapped ones
+/// ([`Appended::bootstrapped`]) from `b` resamples of its `n` items.
+fn appended_with_ci(
+    s: &Summary,
+    ap: &Appended,
+    n: usize,
+    b: usize,
+    seed: u64,
+) -> Vec<(String, (f64, Option<(f64, f64)>))> {
+    let mut reps: Vec<Vec<crate::metrics::extended::Column>> = Vec::new();
+    if !ap.is_empty() {
+        // one seed for the appended groups, after the fixed metrics' seeds
+        bootstrap_replicates(n, b, seed.wrapping_add(METRICS.len() as u64), |w| {
+            reps.push(ap.resampled(w));
+            0.0
+        });
+    }
+    s.extended
+        .columns
+        .iter()
+        .filter(|c| !METRICS.contains(&c.name))
+        .map(|c| {
+            let v = c.value.as_f64().unwrap_or(f64::NAN);
+            let ci = Appended::bootstrapped(c.name)
+                .then(|| {
+                    let r: Vec<f64> = reps
+                        .iter()
+                        .filter_map(|cols| cols.iter().find(|x| x.name == c.name))
+                        .map(|x| x.value.as_f64().unwrap_or(f64::NAN))
+                        .collect();
+                    bc_interval(v, &r, 0.95)
+                })
+                .flatten();
+            (c.name.to_string(), (v, ci))
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
 fn with_ci(
     id: &str,
     label: &str,
     it: &ItemTable,
     s: &Summary,
+    ap: &Appended,
     settings: &Settings,
     b: usize,
     seed: u64,
 ) -> Compared {
     let n = it.len();
     let vals = metric_values(s);
-    let metrics: BTreeMap<String, (f64, Option<(f64, f64)>)> = (0..METRICS.len())
+    let mut metrics: BTreeMap<String, (f64, Option<(f64, f64)>)> = (0..METRICS.len())
         .into_par_iter()
         .map(|m| {
             let mut scratch = Vec::new();
@@ -187,6 +237,7 @@ fn with_ci(
             (METRICS[m].to_string(), (v, ci))
         })
         .collect();
+    metrics.extend(appended_with_ci(s, ap, n, b, seed));
     Compared {
         id: id.into(),
         label: label.into(),
@@ -202,7 +253,9 @@ fn fmt_cell(metric: &str, v: f64, ci: Option<(f64, f64)>) -> String {
     let d = match metric {
         "types" => 0,
         "types_at_n" => 1,
-        _ => 2,
+        m if METRICS.contains(&m) => 2,
+        // the appended groups' ratios
+        _ => 3,
     };
     if v.is_nan() {
         return "–".into();
@@ -217,6 +270,10 @@ fn fmt_cell(metric: &str, v: f64, ci: Option<(f64, f64)>) -> String {
 pub fn run(args: &CompareConfig) -> Result<()> {
     let settings = Settings {
         pipeline: args.pipeline.clone(),
+        groups: crate::metrics::Groups {
+            lexdiv: true,
+            ..Default::default()
+        },
         ..Settings::default()
     };
     let root = crate::bench::data_root(args.data.as_deref());
@@ -228,7 +285,7 @@ pub fn run(args: &CompareConfig) -> Result<()> {
     };
     let spec: CorpusSpec = args.spec.parse()?;
     let opts = args.read.clone();
-    let (new_items, new_sum) = collect_items(&spec, &opts, &settings)?;
+    let (new_items, new_sum, new_ap) = collect_items(&spec, &opts, &settings)?;
     let new_counts = new_items.type_counts();
     let new_total: u64 = new_counts.values().sum();
     // word-token counts per type of each raw corpus (for `types_at_n`),
@@ -240,11 +297,12 @@ pub fn run(args: &CompareConfig) -> Result<()> {
         &spec.name,
         &new_items,
         &new_sum,
+        &new_ap,
         &settings,
         args.bootstrap as usize,
         args.seed,
     )];
-    drop(new_items);
+    drop((new_items, new_ap));
     for id in &ids {
         let e = reg.get(id).ok_or_else(|| {
             Error::Usage(format!(
@@ -260,13 +318,14 @@ pub fn run(args: &CompareConfig) -> Result<()> {
         // the committed reports'; the read options are the new corpus's
         let (mut c, hist, vocab): (Compared, BTreeMap<u32, u64>, FxHashSet<u128>) =
             if e.missing(&root).is_none() {
-                let (it, s) =
+                let (it, s, ap) =
                     collect_items(&e.resolve(&root)?, &ReadOptions::default(), &settings)?;
                 let c = with_ci(
                     &e.id,
                     &e.label,
                     &it,
                     &s,
+                    &ap,
                     &settings,
                     args.bootstrap as usize,
                     args.seed,
@@ -334,20 +393,32 @@ pub fn run(args: &CompareConfig) -> Result<()> {
         });
         c.metrics.insert(METRICS[TYPES_AT_N].to_string(), (v, None));
     }
+    // the fixed metrics, then the appended groups' columns (a profile
+    // reference has none: `–`)
+    let mut names: Vec<&str> = METRICS.to_vec();
+    if let Some(s) = out.first().and_then(|c| c.summary.as_ref()) {
+        names.extend(
+            s.extended
+                .names()
+                .into_iter()
+                .filter(|n| !METRICS.contains(n)),
+        );
+    }
+    let value = |c: &Compared, m: &str| c.metrics.get(m).copied().unwrap_or((f64::NAN, None));
     // terminal table
     let mut t = comfy_table::Table::new();
     t.load_preset(comfy_table::presets::NOTHING);
     let mut header = vec!["metric".to_string()];
     header.extend(out.iter().map(|c| c.label.clone()));
     t.set_header(header);
-    for m in METRICS {
+    for &m in &names {
         let mut row = vec![if m == "types_at_n" {
             format!("types_at_n (N = {types_n})")
         } else {
             m.to_string()
         }];
         row.extend(out.iter().map(|c| {
-            let (v, ci) = c.metrics[m];
+            let (v, ci) = value(c, m);
             fmt_cell(m, v, ci)
         }));
         t.add_row(row);
@@ -370,8 +441,8 @@ pub fn run(args: &CompareConfig) -> Result<()> {
     if let Some(dir) = &args.out {
         let mut csv = String::from("corpus,source,metric,value,ci_low,ci_high\n");
         for c in &out {
-            for m in METRICS {
-                let (v, ci) = c.metrics[m];
+            for &m in &names {
+                let (v, ci) = value(c, m);
                 let v = if v.is_nan() {
                     String::new()
                 } else {

@@ -7,6 +7,7 @@
 //! [`tables`] (CSV, Markdown, LaTeX) and [`plots`] (PNG) → [`compare`].
 
 pub mod compare;
+pub mod lexdiv;
 pub mod plots;
 pub mod profile;
 pub mod registry;
@@ -22,7 +23,8 @@ use crate::analyze::{analyze_spec, Settings};
 use crate::corpus::ReadOptions;
 use crate::error::Result;
 use crate::io::write_atomic;
-use crate::metrics::Summary;
+use crate::metrics::extended::ExtOptions;
+use crate::metrics::{Groups, Summary};
 use profile::Profile;
 use registry::{Entry, Registry};
 use tables::{Missing, Row};
@@ -78,6 +80,10 @@ pub fn analyze_registry(
     pb.set_message("corpora");
     // profiles carry the vocabulary (compare's unseen-token share)
     let settings = Settings {
+        groups: Groups {
+            lexdiv: true,
+            ..Groups::default()
+        },
         vocabulary: true,
         pipeline: pipeline.clone(),
         ..Settings::default()
@@ -133,7 +139,14 @@ struct RowJson<'a> {
 }
 
 /// Write the tables, metrics.json and the plots of `rows` into `out`.
-pub fn write_report(out: &Path, rows: &[Row], missing: &[Missing], data_root: &str) -> Result<()> {
+/// `lexdiv_n` is the sample size of the rows' `types_at_n` ([`lexdiv`]).
+pub fn write_report(
+    out: &Path,
+    rows: &[Row],
+    missing: &[Missing],
+    data_root: &str,
+    lexdiv_n: u64,
+) -> Result<()> {
     write_atomic(
         &out.join("complexity.csv"),
         tables::complexity_csv(rows).as_bytes(),
@@ -144,11 +157,11 @@ pub fn write_report(out: &Path, rows: &[Row], missing: &[Missing], data_root: &s
     )?;
     write_atomic(
         &out.join("tables.md"),
-        tables::markdown(rows, missing).as_bytes(),
+        tables::markdown(rows, missing, lexdiv_n).as_bytes(),
     )?;
     write_atomic(
         &out.join("tables.tex"),
-        tables::latex(rows, missing).as_bytes(),
+        tables::latex(rows, missing, lexdiv_n).as_bytes(),
     )?;
     let json = ReportJson {
         tool: "corplex",
@@ -169,6 +182,7 @@ pub fn write_report(out: &Path, rows: &[Row], missing: &[Missing], data_root: &s
         &out.join("metrics.json"),
         (serde_json::to_string_pretty(&json).expect("serializable") + "\n").as_bytes(),
     )?;
+    lexdiv::write(out, rows, lexdiv_n)?;
     write_plots(out, rows)
 }
 
@@ -273,8 +287,18 @@ pub fn run(args: &ReportConfig) -> Result<()> {
             summary: r.summary.clone(),
         });
     }
-    write_report(&args.out, &rows, &missing, &root.display().to_string())?;
-    println!("{}", tables::markdown(&rows, &missing));
+    // types_at_n at one size for every corpus
+    let states = || results.iter().map(|(_, r)| &r.accumulator.lexdiv);
+    let lexdiv_n = lexdiv::common_size(states(), ExtOptions::default().types_at);
+    lexdiv::set_types_at(&mut rows, states(), lexdiv_n);
+    write_report(
+        &args.out,
+        &rows,
+        &missing,
+        &root.display().to_string(),
+        lexdiv_n,
+    )?;
+    println!("{}", tables::markdown(&rows, &missing, lexdiv_n));
     eprintln!(
         "corplex: wrote {} corpora to {}",
         rows.len(),

@@ -92,22 +92,57 @@ impl PieceScan {
     }
 }
 
+/// What a scan reports besides the counts: each whitespace chunk, then each
+/// word of it (see [`Counts::add_words`]).
+pub trait WordSink {
+    /// Whether [`WordSink::word`] needs the text of every word (when false,
+    /// words with punctuation inside or non-ASCII letters come as `""`).
+    const TEXT: bool;
+    /// A whitespace-delimited chunk of the text (textstat's `text.split()`).
+    fn chunk(&mut self, chunk: &str);
+    /// A word of textstat's word list (punctuation removed, contraction
+    /// apostrophes kept, case kept) and its syllables.
+    fn word(&mut self, word: &str, syllables: u32);
+}
+
+/// The sink of a plain count.
+impl WordSink for () {
+    const TEXT: bool = false;
+    #[inline]
+    fn chunk(&mut self, _: &str) {}
+    #[inline]
+    fn word(&mut self, _: &str, _: u32) {}
+}
+
 impl Counts {
     /// Add one document: one pass over its text counts words, syllables and
     /// sentence pieces together.
     pub fn add(&mut self, doc: &Doc, syl: &Syllables) {
-        syl.with_counter(|syl| self.add_with(doc, syl));
+        syl.with_counter(|syl| self.add_with(doc, syl, &mut ()));
     }
 
-    fn add_with(&mut self, doc: &Doc, syl: &mut Counter) {
+    /// [`Counts::add`], reporting every chunk and word to `sink` on the way.
+    pub fn add_words<S: WordSink>(&mut self, doc: &Doc, syl: &Syllables, sink: &mut S) {
+        syl.with_counter(|syl| self.add_with(doc, syl, sink));
+    }
+
+    fn add_with<S: WordSink>(&mut self, doc: &Doc, syl: &mut Counter, sink: &mut S) {
         let text = doc.text.as_str();
         let mut scan = PieceScan::default();
         let mut word = String::new();
-        let flush_word = |word: &mut String, s: &mut Counts, syl: &mut Counter| {
+        let mut orig = String::new();
+        let flush_word = |word: &mut String,
+                          orig: &mut String,
+                          s: &mut Counts,
+                          syl: &mut Counter,
+                          sink: &mut S| {
             if !word.is_empty() {
+                let n = syl.count(word);
                 s.words += 1;
-                s.syllables += syl.count(word) as u64;
+                s.syllables += n as u64;
+                sink.word(orig, n);
                 word.clear();
+                orig.clear();
             }
         };
         let b = text.as_bytes();
@@ -129,6 +164,7 @@ impl Counts {
                 ch.is(Chunk::ALPHA_BUT_LAST),
             );
             let chunk = &text[start..i];
+            sink.chunk(chunk);
             let cb = chunk.as_bytes();
             // fast path: ASCII letters, then at most one punctuation mark
             let (body, tail) = if alpha {
@@ -146,8 +182,10 @@ impl Counts {
                 }
             };
             if !body.is_empty() {
+                let n = syl.count_ascii_letters(&b[start..], body.len());
                 self.words += 1;
-                self.syllables += syl.count_ascii_letters(&b[start..], body.len()) as u64;
+                self.syllables += n as u64;
+                sink.word(&chunk[..body.len()], n);
                 scan.step(body[0] as char, false, self);
                 if let Some(t) = tail {
                     scan.step(t as char, false, self);
@@ -157,19 +195,25 @@ impl Counts {
                     let kept = c == b'\'' && contraction_apostrophe(&text[start + k + 1..]);
                     if c.is_ascii_alphanumeric() || c == b'_' || kept {
                         word.push(c.to_ascii_lowercase() as char);
+                        if S::TEXT {
+                            orig.push(c as char);
+                        }
                     }
                     scan.step(c as char, kept, self);
                 }
-                flush_word(&mut word, self, syl);
+                flush_word(&mut word, &mut orig, self, syl, sink);
             } else {
                 for (k, c) in chunk.char_indices() {
                     let kept = c == '\'' && contraction_apostrophe(&text[start + k + 1..]);
                     if is_word_char(c) || kept {
                         word.extend(c.to_lowercase());
+                        if S::TEXT {
+                            orig.push(c);
+                        }
                     }
                     scan.step(c, kept, self);
                 }
-                flush_word(&mut word, self, syl);
+                flush_word(&mut word, &mut orig, self, syl, sink);
             }
             // the whitespace run after the chunk acts once
             if i < n {
@@ -177,7 +221,7 @@ impl Counts {
                 scan.step(c, false, self);
             }
         }
-        flush_word(&mut word, self, syl);
+        flush_word(&mut word, &mut orig, self, syl, sink);
         if !text.ends_with(is_ts_terminal) {
             scan.step('.', false, self);
         }

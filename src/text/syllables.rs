@@ -6,18 +6,18 @@
 //! from `cmudict.dict` by `corplex syllables build`. `build.rs` compiles it
 //! into static hash tables in the binary, so a process starts with the
 //! table ready (no parsing, no hashing, no allocation; only the pages a
-//! lookup touches are read in). The fallback is Knuth–Liang hyphenation
-//! with the embedded en-US patterns of the `hyphenation` crate (breaks at
-//! least two characters from either end, plus one), deserialized the first
-//! time a word is not in the table.
+//! lookup touches are read in). The fallback is Pyphen's Knuth–Liang
+//! hyphenation with its `en_US` dictionary ([`super::pyphen`]: breaks at
+//! least two characters from either end, plus one), parsed the first time a
+//! word is not in the table.
 
 use std::cell::RefCell;
 use std::io::BufRead;
 use std::path::Path;
-use std::sync::OnceLock;
 
-use hyphenation::{Hyphenator, Language, Load, Standard};
 use rustc_hash::FxHashMap;
+
+use super::pyphen::Patterns;
 
 use crate::error::{Error, Location, Result};
 
@@ -44,8 +44,8 @@ fn slot_hash(key: u128) -> u64 {
 
 /// Syllable counter: dictionary lookup with a hyphenation fallback.
 pub struct Syllables {
-    /// The hyphenation patterns, loaded on the first unknown word.
-    hyph: OnceLock<Standard>,
+    /// Only [`Syllables::global`] makes one.
+    _private: (),
 }
 
 /// The compiled headword table, keyed by the word's bytes packed into an
@@ -266,21 +266,8 @@ impl Syllables {
 
     /// The counter over the compiled table and the embedded patterns.
     pub fn global() -> &'static Syllables {
-        static S: Syllables = Syllables {
-            hyph: OnceLock::new(),
-        };
+        static S: Syllables = Syllables { _private: () };
         &S
-    }
-
-    /// The hyphenation patterns, deserialized on first use.
-    fn hyphenator(&self) -> &Standard {
-        self.hyph.get_or_init(|| {
-            let mut hyph = Standard::from_embedded(Language::EnglishUS)
-                .expect("the en-US hyphenation patterns are embedded at build time");
-            // Pyphen's defaults (left = right = 2), which textstat uses
-            hyph.minima = (2, 2);
-            hyph
-        })
     }
 
     /// Number of headwords in the dictionary table.
@@ -300,9 +287,9 @@ impl Syllables {
         Dict::get(lower).map(|n| n as u32)
     }
 
-    /// Syllables by hyphenation alone: break opportunities + 1.
+    /// Syllables by hyphenation alone: Pyphen's break positions + 1.
     pub fn by_hyphenation(&self, lower: &str) -> u32 {
-        self.hyphenator().hyphenate(lower).breaks.len() as u32 + 1
+        Patterns::en_us().positions(lower).len() as u32 + 1
     }
 
     /// Syllables of a lowercase word: dictionary, else hyphenation (memoized

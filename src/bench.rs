@@ -59,12 +59,15 @@ pub enum Peer {
     /// PyTorch + transformers GPT-2: training tokens/s (tiny, small) and
     /// planning latency (small); `--python` must have torch + transformers.
     Torch,
+    /// textstat's fourteen formulas of the `readability_all` group.
+    ReadabilityAll,
 }
 
 crate::named::command_names!(Peer, "peer", {
     Textstat => "textstat", "textstat's whole-text Flesch–Kincaid grade",
     Spacy => "spacy", "spaCy's pipeline (`nlp.pipe`), best of 1 and 2 processes",
     Torch => "torch", "PyTorch + transformers GPT-2: training tokens/s (tiny, small) and planning latency (small); `--python` must have torch + transformers",
+    ReadabilityAll => "readability_all", "textstat's fourteen formulas of the `readability_all` group (corplex runs that group alone)",
 });
 
 /// One corpus's timings.
@@ -268,10 +271,13 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     } else {
         args.specs.clone()
     };
+    if args.peer == Peer::ReadabilityAll {
+        return readability_all(args, &specs);
+    }
     let opts = ReadOptions::default();
     let groups: Groups = match args.peer {
         Peer::Textstat => "readability,types,lengths".parse()?,
-        Peer::Spacy | Peer::Torch => Groups::default(),
+        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll => Groups::default(),
     };
     let settings = Settings {
         groups,
@@ -335,7 +341,7 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     }
     let peer_name = match args.peer {
         Peer::Textstat => "textstat_w/s",
-        Peer::Spacy | Peer::Torch => "spacy_w/s",
+        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll => "spacy_w/s",
     };
     println!(
         "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>9} {:>9}",
@@ -356,6 +362,111 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             r.textstat_kincaid
                 .map(|v| format!("{v:.4}"))
                 .unwrap_or("-".into()),
+        );
+    }
+    if let Some(out) = &args.out {
+        let s = serde_json::to_string_pretty(&rows).expect("serializable") + "\n";
+        crate::io::write_atomic(out, s.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// One corpus's timings of `--peer readability_all`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReadabilityAllRow {
+    /// Corpus name.
+    pub corpus: String,
+    /// Words (textstat's count, when the peer ran).
+    pub words: Option<u64>,
+    /// corplex seconds (best run): reading, tokenizing and the group.
+    pub corplex_s: f64,
+    /// textstat seconds (best run): its fourteen formulas on the joined text.
+    pub textstat_s: Option<f64>,
+    /// textstat seconds ÷ corplex seconds.
+    pub ratio: Option<f64>,
+    /// Largest |corplex − textstat| over the fourteen columns, same run.
+    pub max_abs_diff: Option<f64>,
+}
+
+/// `--peer readability_all`: corplex's `readability_all` group end to end
+/// against `benches/readability_all_peer.py` (textstat's formulas on the
+/// text it joins from the same items), best of `--repeat` each.
+fn readability_all(args: &BenchConfig, specs: &[String]) -> Result<()> {
+    let settings = Settings {
+        groups: "readability_all".parse()?,
+        ..Default::default()
+    };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/readability_all_peer.py");
+    let mut rows = Vec::new();
+    for s in specs {
+        let spec: CorpusSpec = s.parse()?;
+        let mut best = f64::INFINITY;
+        let mut summary = None;
+        for _ in 0..args.repeat.max(1) {
+            let t = Instant::now();
+            let r = analyze_spec(&spec, &ReadOptions::default(), &settings, true)?;
+            best = best.min(t.elapsed().as_secs_f64());
+            summary = Some(r.summary);
+        }
+        let summary = summary.expect("at least one run");
+        let mut row = ReadabilityAllRow {
+            corpus: spec.name.clone(),
+            words: None,
+            corplex_s: best,
+            textstat_s: None,
+            ratio: None,
+            max_abs_diff: None,
+        };
+        if let Some(py) = &args.python {
+            let out = Command::new(py)
+                .arg(&script)
+                .arg("--peers")
+                .arg(&args.peers)
+                .arg("--repeat")
+                .arg(args.repeat.max(1).to_string())
+                .arg(s)
+                .output()
+                .map_err(|e| Error::io(py, e))?;
+            if !out.status.success() {
+                return Err(Error::Other(format!(
+                    "the peer script failed: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                        .lines()
+                        .last()
+                        .unwrap_or("")
+                )));
+            }
+            let p: serde_json::Value = serde_json::from_slice(&out.stdout)
+                .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))?;
+            let secs = p["seconds"].as_f64().unwrap_or(f64::NAN);
+            row.words = p["words"].as_u64();
+            row.textstat_s = Some(secs);
+            row.ratio = Some(secs / best);
+            row.max_abs_diff = crate::metrics::readability_all::COLUMNS
+                .iter()
+                .map(|c| {
+                    let ours = summary.extended.get(c).and_then(|v| v.as_f64());
+                    Some((ours? - p["values"][c].as_f64()?).abs())
+                })
+                .try_fold(0.0f64, |m, d| d.map(|d| m.max(d)));
+        }
+        rows.push(row);
+    }
+    println!("threads: {}", rayon::current_num_threads());
+    println!(
+        "{:<12} {:>10} {:>11} {:>11} {:>9} {:>12}",
+        "corpus", "words", "corplex_s", "textstat_s", "ratio", "max_diff"
+    );
+    for r in &rows {
+        let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map(f).unwrap_or("-".into());
+        println!(
+            "{:<12} {:>10} {:>11.4} {:>11} {:>9} {:>12}",
+            r.corpus,
+            r.words.map(|w| w.to_string()).unwrap_or("-".into()),
+            r.corplex_s,
+            opt(r.textstat_s, &|v| format!("{v:.4}")),
+            opt(r.ratio, &|v| format!("{v:.1}x")),
+            opt(r.max_abs_diff, &|v| format!("{v:.2e}")),
         );
     }
     if let Some(out) = &args.out {

@@ -28,7 +28,8 @@ pub struct BenchArgs {
     pub repeat: usize,
     /// The peer: `textstat` (whole-text FK; corplex runs readability, types,
     /// lengths) or `spacy` (en_core_web_sm via the peers' script; corplex
-    /// runs every metric: tagging, parsing, depth, entropy).
+    /// runs every metric: tagging, parsing, depth, entropy) or
+    /// `readability_all` (textstat's fourteen formulas; corplex runs that group).
     #[arg(long, value_parser = choice::<Peer>(Peer::NAMES), default_value_t = Peer::Textstat)]
     pub peer: Peer,
     /// Write the results as JSON here.

@@ -26,6 +26,8 @@ use crate::corpus::{CorpusSpec, ReadOptions};
 use crate::error::{Error, Result};
 use crate::metrics::Groups;
 
+pub mod diversity;
+
 /// What `corplex bench` times, against which peer.
 #[derive(Debug, Clone)]
 pub struct BenchConfig {
@@ -61,6 +63,8 @@ pub enum Peer {
     Torch,
     /// textstat's fourteen formulas of the `readability_all` group.
     ReadabilityAll,
+    /// The `diversity` package 0.3.1, measure by measure ([`diversity`]).
+    Diversity,
 }
 
 crate::named::command_names!(Peer, "peer", {
@@ -68,6 +72,7 @@ crate::named::command_names!(Peer, "peer", {
     Spacy => "spacy", "spaCy's pipeline (`nlp.pipe`), best of 1 and 2 processes",
     Torch => "torch", "PyTorch + transformers GPT-2: training tokens/s (tiny, small) and planning latency (small); `--python` must have torch + transformers",
     ReadabilityAll => "readability_all", "textstat's fourteen formulas of the `readability_all` group (corplex runs that group alone)",
+    Diversity => "diversity", "the `diversity` package 0.3.1 measure by measure on LIMA by default (corplex runs the `diversity` group; homogenization on the first 50 items, apart)",
 });
 
 /// One corpus's timings.
@@ -274,10 +279,20 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     if args.peer == Peer::ReadabilityAll {
         return readability_all(args, &specs);
     }
+    if args.peer == Peer::Diversity {
+        // LIMA alone by default: the package's self-repetition is quadratic
+        // in the items (9 minutes on Language-Table sim)
+        let specs = if args.specs.is_empty() {
+            specs[..1].to_vec()
+        } else {
+            specs
+        };
+        return diversity::run(args, &specs);
+    }
     let opts = ReadOptions::default();
     let groups: Groups = match args.peer {
         Peer::Textstat => "readability,types,lengths".parse()?,
-        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll => Groups::default(),
+        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll | Peer::Diversity => Groups::default(),
     };
     let settings = Settings {
         groups,
@@ -341,7 +356,7 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     }
     let peer_name = match args.peer {
         Peer::Textstat => "textstat_w/s",
-        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll => "spacy_w/s",
+        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll | Peer::Diversity => "spacy_w/s",
     };
     println!(
         "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>9} {:>9}",

@@ -4,38 +4,7 @@
 //! `types_at_n`'s rarefaction and undefined values end to end.
 
 mod common;
-use common::{analyze_json, corplex, shared, write};
-
-/// The specs of `../shared/peers/run_diversity.sh` ($S corpora, $N nlp).
-const SPECS: &[(&str, &str)] = &[
-    ("rt1", "$S/rt1/fractal20220817_instructions_multinet.txt"),
-    ("bridge", "$S/bridge/bridge_oxe_instructions_multinet.txt"),
-    ("lt_sim", "$S/language_table/sim_instructions_block4.tsv,$S/language_table/sim_instructions_block8.tsv,$S/language_table/sim_instructions_nchoosek.tsv"),
-    ("language_table_play", "$S/language_table/play_instructions.tsv"),
-    ("robovqa_gt_answers", "$S/robovqa/robovqa_gt_answers_400.jsonl#gt_answer"),
-    ("lima_output", "$S/lima/lima.json#output"),
-    ("lima_instruction", "$S/lima/lima.json#instruction"),
-    ("lima_all", "$S/lima/lima.json#*"),
-    ("lima_test_prompts", "$S/lima/lima_test.jsonl#conversations.0"),
-    ("openx_misc", "$S/openx_misc/openx_other_instructions_multinet.jsonl#instruction"),
-    ("cost_sample_commands", "$S/cost/OUTPUT_SAMPLES.md#Command= (.*)"),
-    ("cost_sample_steps", r"$S/cost/OUTPUT_SAMPLES.md#Step \d+\. (.*?) \(ACTION"),
-    ("ud_ewt", "$N/ud_english_ewt/en_ewt-ud-train.conllu,$N/ud_english_ewt/en_ewt-ud-dev.conllu,$N/ud_english_ewt/en_ewt-ud-test.conllu"),
-];
-
-/// Peer results whose corpus corplex cannot read with the same spec, with
-/// the reason; the test checks that corplex still refuses them (so a new
-/// reader moves them into [`SPECS`]).
-const UNREADABLE: &[(&str, &str, &str)] = &[(
-    "ptb_sample",
-    "$N/ptb_sample_nltk/combined",
-    "a folder of Penn Treebank .mrg files: corplex has no bracketed-tree reader",
-)];
-
-fn expand(spec: &str, sh: &std::path::Path) -> String {
-    spec.replace("$S", &sh.join("corpora").display().to_string())
-        .replace("$N", &sh.join("nlp").display().to_string())
-}
+use common::{analyze_json, corplex, peer_corpora, peer_result, shared, write};
 
 /// Our column → the package's key in `lexdiv.values`.
 const PEER_KEYS: &[(&str, &str)] = &[
@@ -54,50 +23,17 @@ const PEER_KEYS: &[(&str, &str)] = &[
 
 #[test]
 fn every_shared_corpus_matches_lexicalrichness() {
-    let sh = shared();
-    let dir = sh.join("peers/results-diversity");
-    let mut names: Vec<String> = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter_map(|e| {
-            let p = e.unwrap().path();
-            (p.extension()? == "json").then(|| p.file_stem().unwrap().to_string_lossy().into())
-        })
-        .collect();
-    names.sort();
-    assert!(names.len() >= 14, "peer results: {names:?}");
-    for (n, spec, why) in UNREADABLE {
-        let r = corplex(&[
-            "analyze",
-            "-q",
-            "--metrics",
-            "lexdiv",
-            &format!("{n}={}", expand(spec, &sh)),
-        ]);
-        assert_eq!(
-            r.status.code(),
-            Some(2),
-            "{n} is readable now ({why}): add it to SPECS"
-        );
-        names.retain(|x| x != n);
-    }
+    let corpora = peer_corpora("lexdiv");
     let mut args = vec!["--metrics".to_string(), "lexdiv".to_string()];
-    for n in &names {
-        let spec = SPECS
-            .iter()
-            .find(|(s, _)| s == n)
-            .unwrap_or_else(|| panic!("no spec for peer result {n}.json"))
-            .1;
-        args.push(format!("{n}={}", expand(spec, &sh)));
-    }
+    args.extend(corpora.iter().map(|(n, spec)| format!("{n}={spec}")));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let ours = analyze_json(&args);
+    let names: Vec<&String> = corpora.iter().map(|(n, _)| n).collect();
     assert_eq!(ours.len(), names.len());
     let mut checked = 0;
     for (o, n) in ours.iter().zip(&names) {
         assert_eq!(o["corpus"], n.as_str());
-        let peer: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join(format!("{n}.json"))).unwrap())
-                .unwrap();
+        let peer = peer_result(n);
         assert_eq!(o["items"], peer["items"], "{n}: items");
         let lx = &peer["lexdiv"];
         assert_eq!(lx["version"], "0.5.1");

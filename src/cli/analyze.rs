@@ -88,7 +88,7 @@ pub struct AnalyzeArgs {
     #[arg(long, default_value_t = 1000, value_name = "N")]
     pub types_at: u64,
     /// Pairwise measures (diversity's homogenization) are exact up to N
-    /// items and use a seeded sample of N items above.
+    /// items and use a seeded sample of N items above (N at most 5,000).
     #[arg(long, default_value_t = 500, value_name = "N")]
     pub pairs_max: usize,
     /// Seed of the samples the appended groups draw.
@@ -130,6 +130,13 @@ pub struct AnalyzeArgs {
 impl AnalyzeArgs {
     /// The analysis settings these flags give.
     pub fn settings(&self) -> Result<Settings> {
+        let limit = crate::metrics::diversity::homogenization::PAIRS_MAX_LIMIT;
+        if self.pairs_max > limit {
+            return Err(Error::Usage(format!(
+                "--pairs-max {}: at most {limit} (the pairs' F1 are held in memory)",
+                self.pairs_max
+            )));
+        }
         Ok(Settings {
             groups: self.metrics.parse::<Groups>()?,
             tree_style: self.tree_style,

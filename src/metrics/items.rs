@@ -19,7 +19,7 @@ use super::depth::{self, Moments};
 use super::entropy::{self, Base, Norm};
 use super::extended::{Column, ExtOptions};
 use super::readability::Counts;
-use super::{lexdiv, Accumulator, Groups};
+use super::{diversity, lexdiv, Accumulator, Groups};
 
 /// One item's contribution to each accumulator.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -215,9 +215,18 @@ impl ItemTable {
 /// (`ttr`, `rttr`, `cttr`, `herdan`, `summer`, `dugast`, `maas`) and
 /// `types_at_n` are size- and type-count-dependent, and a resample can
 /// only lose types (as with `types`), so they stay point values.
+///
+/// Of the diversity group, `homogenization_score_rougel` is bootstrapped:
+/// a mean over pairs of items (a U-statistic), recomputed on the resampled
+/// copies of the items it uses (all, or its seeded sample). The others
+/// measure repetition itself — compression ratios, n-gram diversity,
+/// self-repetition, distinct-n, near-duplicates — and a resample drawn with
+/// replacement repeats about a third of the items, so their resampled
+/// values would measure the resampling: they stay point values.
 #[derive(Debug, Clone, Default)]
 pub struct Appended {
     lexdiv: Option<lexdiv::Prepared>,
+    diversity: Option<diversity::Prepared>,
     types_at: u64,
 }
 
@@ -226,18 +235,24 @@ impl Appended {
     pub fn new(acc: &Accumulator, groups: Groups, opts: &ExtOptions) -> Appended {
         Appended {
             lexdiv: groups.lexdiv.then(|| acc.lexdiv.prepare()),
+            diversity: groups
+                .diversity
+                .then(|| acc.diversity.prepare(opts.pairs_max, opts.seed)),
             types_at: opts.types_at,
         }
     }
 
     /// Whether appended column `col` gets a bootstrap interval.
     pub fn bootstrapped(col: &str) -> bool {
-        matches!(col, "msttr" | "mattr" | "mtld" | "hdd")
+        matches!(
+            col,
+            "msttr" | "mattr" | "mtld" | "hdd" | "homogenization_score_rougel"
+        )
     }
 
     /// Whether any group is held.
     pub fn is_empty(&self) -> bool {
-        self.lexdiv.is_none()
+        self.lexdiv.is_none() && self.diversity.is_none()
     }
 
     /// The bootstrapped columns of the multiset where item i appears
@@ -250,6 +265,9 @@ impl Appended {
                     .into_iter()
                     .filter(|c| Self::bootstrapped(c.name)),
             );
+        }
+        if let Some(p) = &self.diversity {
+            out.extend(p.columns(w));
         }
         out
     }

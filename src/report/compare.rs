@@ -19,9 +19,10 @@
 //! corpus's word tokens). A profile holds no type frequencies, so a
 //! profile reference has no `types_at_n`.
 //!
-//! The appended groups computed here (`lexdiv`) follow the fixed metrics,
-//! their point values `analyze`'s; the columns resampling items estimates
-//! (`msttr`, `mattr`, `mtld`, `hdd`) get a bias-corrected interval, each
+//! The appended groups computed here (`lexdiv`, `diversity`) follow the
+//! fixed metrics, their point values `analyze`'s; the columns resampling
+//! items estimates (`msttr`, `mattr`, `mtld`, `hdd`,
+//! `homogenization_score_rougel`) get a bias-corrected interval, each
 //! resample recomputed by the group's own code on the resampled items in
 //! corpus order ([`Appended`]); the others are point values, and
 //! lexdiv's `types_at_n` gives way to the `types_at_n` above (same N for
@@ -272,6 +273,7 @@ pub fn run(args: &CompareConfig) -> Result<()> {
         pipeline: args.pipeline.clone(),
         groups: crate::metrics::Groups {
             lexdiv: true,
+            diversity: true,
             ..Default::default()
         },
         ..Settings::default()

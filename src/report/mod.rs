@@ -7,6 +7,7 @@
 //! [`tables`] (CSV, Markdown, LaTeX) and [`plots`] (PNG) → [`compare`].
 
 pub mod compare;
+pub mod diversity;
 pub mod lexdiv;
 pub mod plots;
 pub mod profile;
@@ -83,6 +84,7 @@ pub fn analyze_registry(
     let settings = Settings {
         groups: Groups {
             lexdiv: true,
+            diversity: true,
             ..Groups::default()
         },
         vocabulary: true,
@@ -184,6 +186,7 @@ pub fn write_report(
         (serde_json::to_string_pretty(&json).expect("serializable") + "\n").as_bytes(),
     )?;
     lexdiv::write(out, rows, lexdiv_n)?;
+    diversity::write(out, rows)?;
     write_plots(out, rows)
 }
 

@@ -114,6 +114,7 @@ pub fn markdown(rows: &[Row], missing: &[Missing], lexdiv_n: u64) -> String {
         ));
     }
     out.push_str(&super::lexdiv::markdown(rows, lexdiv_n));
+    out.push_str(&super::diversity::markdown(rows));
     if !missing.is_empty() {
         out.push_str("\n## Registered but absent\n\n");
         for m in missing {
@@ -195,6 +196,15 @@ pub fn latex(rows: &[Row], missing: &[Missing], lexdiv_n: u64) -> String {
             &format!("Lexical diversity (lexicalrichness tokens; types in {lexdiv_n} tokens)."),
             "Dataset & Types & MTLD & HD-D & MATTR",
             super::lexdiv::latex_cells,
+        ));
+    }
+    if super::diversity::present(rows) {
+        out.push('\n');
+        out.push_str(&tex_table(
+            rows,
+            "Dataset diversity (diversity 0.3.1; distinct-2 and near-duplicate share).",
+            super::diversity::LATEX_HEADER,
+            super::diversity::latex_cells,
         ));
     }
     if !missing.is_empty() {

@@ -48,3 +48,87 @@ pub fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
     std::fs::write(&p, bytes).unwrap();
     p
 }
+
+/// The specs of `../shared/peers/run_diversity.sh` ($S corpora, $N nlp),
+/// by the name of the peer result (`results-diversity/NAME.json`).
+pub const SPECS: &[(&str, &str)] = &[
+    ("rt1", "$S/rt1/fractal20220817_instructions_multinet.txt"),
+    ("bridge", "$S/bridge/bridge_oxe_instructions_multinet.txt"),
+    ("lt_sim", "$S/language_table/sim_instructions_block4.tsv,$S/language_table/sim_instructions_block8.tsv,$S/language_table/sim_instructions_nchoosek.tsv"),
+    ("language_table_play", "$S/language_table/play_instructions.tsv"),
+    ("robovqa_gt_answers", "$S/robovqa/robovqa_gt_answers_400.jsonl#gt_answer"),
+    ("lima_output", "$S/lima/lima.json#output"),
+    ("lima_instruction", "$S/lima/lima.json#instruction"),
+    ("lima_all", "$S/lima/lima.json#*"),
+    ("lima_test_prompts", "$S/lima/lima_test.jsonl#conversations.0"),
+    ("openx_misc", "$S/openx_misc/openx_other_instructions_multinet.jsonl#instruction"),
+    ("cost_sample_commands", "$S/cost/OUTPUT_SAMPLES.md#Command= (.*)"),
+    ("cost_sample_steps", r"$S/cost/OUTPUT_SAMPLES.md#Step \d+\. (.*?) \(ACTION"),
+    ("ud_ewt", "$N/ud_english_ewt/en_ewt-ud-train.conllu,$N/ud_english_ewt/en_ewt-ud-dev.conllu,$N/ud_english_ewt/en_ewt-ud-test.conllu"),
+];
+
+/// Peer results whose corpus corplex cannot read with the same spec, with
+/// the reason; the test checks that corplex still refuses them (so a new
+/// reader moves them into [`SPECS`]).
+pub const UNREADABLE: &[(&str, &str, &str)] = &[(
+    "ptb_sample",
+    "$N/ptb_sample_nltk/combined",
+    "a folder of Penn Treebank .mrg files: corplex has no bracketed-tree reader",
+)];
+
+/// `spec` with `$S` (shared corpora) and `$N` (shared nlp) resolved under `sh`.
+pub fn expand(spec: &str, sh: &std::path::Path) -> String {
+    spec.replace("$S", &sh.join("corpora").display().to_string())
+        .replace("$N", &sh.join("nlp").display().to_string())
+}
+
+/// Every peer result of `results-diversity/` as (name, resolved spec),
+/// sorted by name: those of [`UNREADABLE`] left out after checking that
+/// `corplex analyze --metrics GROUP` still refuses them (exit 2). Fails
+/// when a result has no spec in [`SPECS`] or fewer than 14 are found.
+pub fn peer_corpora(group: &str) -> Vec<(String, String)> {
+    let sh = shared();
+    let dir = sh.join("peers/results-diversity");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.unwrap().path();
+            (p.extension()? == "json").then(|| p.file_stem().unwrap().to_string_lossy().into())
+        })
+        .collect();
+    names.sort();
+    assert!(names.len() >= 14, "peer results: {names:?}");
+    for (n, spec, why) in UNREADABLE {
+        let r = corplex(&[
+            "analyze",
+            "-q",
+            "--metrics",
+            group,
+            &format!("{n}={}", expand(spec, &sh)),
+        ]);
+        assert_eq!(
+            r.status.code(),
+            Some(2),
+            "{n} is readable now ({why}): add it to SPECS"
+        );
+        names.retain(|x| x != n);
+    }
+    names
+        .into_iter()
+        .map(|n| {
+            let spec = SPECS
+                .iter()
+                .find(|(s, _)| *s == n)
+                .unwrap_or_else(|| panic!("no spec for peer result {n}.json"))
+                .1;
+            let spec = expand(spec, &sh);
+            (n, spec)
+        })
+        .collect()
+}
+
+/// The peer result `results-diversity/NAME.json`.
+pub fn peer_result(name: &str) -> serde_json::Value {
+    let p = shared().join(format!("peers/results-diversity/{name}.json"));
+    serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
+}

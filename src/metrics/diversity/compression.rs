@@ -3,14 +3,17 @@
 //!
 //! * gzip: the package writes `gzip.compress(text)` (level 9) into a
 //!   `GzipFile` (level 9, header name `compressed`), so the text is gzipped
-//!   twice; both deflate streams here go through `flate2` on the zlib-rs
-//!   backend (window 15, memory level 8, as Python's zlib), with mtime 0 in
-//!   both headers (the package's current time only changes 4 header bytes).
+//!   twice; both deflate streams here go through `flate2` on its C zlib
+//!   backend (`libz-sys`, which links the system zlib when pkg-config
+//!   finds it: zlib 1.2.13 here, the peer's own), window 15, memory level
+//!   8, as Python's zlib, with mtime 0 in both headers (the package's
+//!   current time only changes 4 header bytes, not the size).
 //! * xz: `lzma.open(.., 'wb')` defaults — preset 6, CRC64 — through the
-//!   `liblzma` crate (bundled liblzma, built statically).
+//!   `liblzma` crate (its bundled liblzma, built statically).
 //!
-//! Sizes depend on the deflate and LZMA builds (the peer's are zlib 1.2.13
-//! and the system liblzma), which is why parity allows ±0.02.
+//! Sizes depend on the deflate and LZMA builds, which is why parity allows
+//! ±0.02; with these builds the byte counts equal the peer's on every
+//! shared corpus (`tests/diversity.rs`).
 
 use std::io::Write;
 

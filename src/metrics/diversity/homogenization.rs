@@ -18,6 +18,10 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
+/// The largest `--pairs-max`: 5,000 items, 12.5 million pairs whose F1
+/// (100 MB) are held while the score is summed in the package's order.
+pub const PAIRS_MAX_LIMIT: usize = 5000;
+
 /// The score and the number of items it was computed on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Homogenization {
@@ -147,71 +151,161 @@ fn f1(lcs: usize, pred: usize, target: usize) -> f64 {
     }
 }
 
-/// The package's score on all of `items` (at least 2).
-fn exact(items: &[&str]) -> f64 {
-    let n = items.len();
-    let toks: Vec<Vec<String>> = items.par_iter().map(|s| rouge_tokens(s)).collect();
-    let mut ids: FxHashMap<&str, u32> = FxHashMap::default();
-    let seqs: Vec<Vec<u32>> = toks
-        .iter()
-        .map(|t| {
-            t.iter()
-                .map(|s| {
-                    let next = ids.len() as u32;
-                    *ids.entry(s.as_str()).or_insert(next)
-                })
-                .collect()
-        })
-        .collect();
-    let vocab = ids.len();
-    // upper triangle: row i holds F1(i, j) for j > i
-    let tri: Vec<Vec<f64>> = (0..n)
-        .into_par_iter()
-        .with_max_len(1)
-        .map_init(
-            || (vec![u32::MAX; vocab], Vec::new()),
-            |(row_of, v), i| {
-                let a = &seqs[i];
-                if a.is_empty() {
-                    return vec![0.0; n - i - 1];
-                }
-                let peq = Peq::new(a);
-                for (&t, &r) in &peq.rows {
-                    row_of[t as usize] = r as u32;
-                }
-                let row = seqs[i + 1..]
-                    .iter()
-                    .map(|b| {
-                        if b.is_empty() {
-                            0.0
-                        } else {
-                            f1(lcs(&peq, row_of, b, v), a.len(), b.len())
-                        }
+/// ROUGE-L F1 of every pair of a list of items, computed once: the
+/// package's score, and its value on any multiset of the items
+/// ([`Pairs::resampled`], `compare`'s bootstrap).
+#[derive(Debug, Clone, Default)]
+pub struct Pairs {
+    n: usize,
+    /// F1(i, j) for i < j, row after row (row i holds j = i+1 .. n).
+    tri: Vec<f64>,
+    /// F1 of an item with itself: 1, or 0 for an item without tokens.
+    own: Vec<f64>,
+}
+
+impl Pairs {
+    /// The pairs of `items` (rows in parallel; the result does not depend
+    /// on the thread count).
+    pub fn new(items: &[&str]) -> Pairs {
+        let n = items.len();
+        let toks: Vec<Vec<String>> = items.par_iter().map(|s| rouge_tokens(s)).collect();
+        let mut ids: FxHashMap<&str, u32> = FxHashMap::default();
+        let seqs: Vec<Vec<u32>> = toks
+            .iter()
+            .map(|t| {
+                t.iter()
+                    .map(|s| {
+                        let next = ids.len() as u32;
+                        *ids.entry(s.as_str()).or_insert(next)
                     })
-                    .collect();
-                for &t in peq.rows.keys() {
-                    row_of[t as usize] = u32::MAX;
-                }
-                row
-            },
-        )
-        .collect();
-    let pair = |i: usize, j: usize| {
-        let (a, b) = if i < j { (i, j) } else { (j, i) };
-        tri[a][b - a - 1]
-    };
-    let mut corpus = 0.0;
-    for i in 0..n {
-        let mut doc = 0.0;
-        for j in (0..n).filter(|&j| j != i) {
-            doc += pair(i, j);
+                    .collect()
+            })
+            .collect();
+        let vocab = ids.len();
+        let rows: Vec<Vec<f64>> = (0..n)
+            .into_par_iter()
+            .with_max_len(1)
+            .map_init(
+                || (vec![u32::MAX; vocab], Vec::new()),
+                |(row_of, v), i| {
+                    let a = &seqs[i];
+                    if a.is_empty() {
+                        return vec![0.0; n - i - 1];
+                    }
+                    let peq = Peq::new(a);
+                    for (&t, &r) in &peq.rows {
+                        row_of[t as usize] = r as u32;
+                    }
+                    let row = seqs[i + 1..]
+                        .iter()
+                        .map(|b| {
+                            if b.is_empty() {
+                                0.0
+                            } else {
+                                f1(lcs(&peq, row_of, b, v), a.len(), b.len())
+                            }
+                        })
+                        .collect();
+                    for &t in peq.rows.keys() {
+                        row_of[t as usize] = u32::MAX;
+                    }
+                    row
+                },
+            )
+            .collect();
+        Pairs {
+            n,
+            tri: rows.concat(),
+            own: seqs
+                .iter()
+                .map(|s| if s.is_empty() { 0.0 } else { 1.0 })
+                .collect(),
         }
-        corpus += doc / (n - 1) as f64;
     }
-    if corpus == 0.0 {
-        corpus += n as f64;
+
+    /// Items held.
+    pub fn len(&self) -> usize {
+        self.n
     }
-    corpus / n as f64
+
+    /// Whether no item is held.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    #[inline]
+    fn at(&self, i: usize, j: usize) -> f64 {
+        let (a, b) = if i < j { (i, j) } else { (j, i) };
+        // rows 0..a hold n-1, n-2, .. n-a entries
+        self.tri[a * (2 * self.n - a - 1) / 2 + (b - a - 1)]
+    }
+
+    /// The package's score (at least 2 items): per item the sum of its F1
+    /// with every other item in order, over n − 1; their mean; a sum of
+    /// exactly 0 gives 1.0.
+    pub fn score(&self) -> f64 {
+        let n = self.n;
+        let mut corpus = 0.0;
+        for i in 0..n {
+            let mut doc = 0.0;
+            for j in (0..n).filter(|&j| j != i) {
+                doc += self.at(i, j);
+            }
+            corpus += doc / (n - 1) as f64;
+        }
+        if corpus == 0.0 {
+            corpus += n as f64;
+        }
+        corpus / n as f64
+    }
+
+    /// The score of the multiset where item i appears `w[i]` times, each
+    /// copy in its item's place (two copies of one item are a pair with
+    /// the item's own F1); `None` with fewer than 2 items in all.
+    pub fn resampled(&self, w: &[u32]) -> Option<f64> {
+        let total: u64 = w.iter().map(|&k| u64::from(k)).sum();
+        if total < 2 {
+            return None;
+        }
+        let mut sum = 0.0;
+        for i in 0..self.n {
+            let wi = f64::from(w[i]);
+            if wi == 0.0 {
+                continue;
+            }
+            let mut row = 0.0;
+            for j in i + 1..self.n {
+                if w[j] != 0 {
+                    row += f64::from(w[j]) * self.at(i, j);
+                }
+            }
+            sum += 2.0 * wi * row + wi * (wi - 1.0) * self.own[i];
+        }
+        let pairs = (total * (total - 1)) as f64;
+        Some(if sum == 0.0 { 1.0 } else { sum / pairs })
+    }
+}
+
+/// The items the score is computed on: all of them up to `pairs_max`,
+/// else a sample of `pairs_max` drawn without replacement with `seed`
+/// (indices in corpus order). An error (the reason) when there are fewer
+/// than 2.
+pub fn chosen(n: usize, pairs_max: usize, seed: u64) -> Result<Vec<usize>, String> {
+    if n < 2 {
+        return Err(format!("{n} item(s): pairs need at least 2"));
+    }
+    if pairs_max < 2 {
+        return Err(format!(
+            "--pairs-max {pairs_max}: pairs need at least 2 items"
+        ));
+    }
+    if n <= pairs_max {
+        return Ok((0..n).collect());
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut pick = rand::seq::index::sample(&mut rng, n, pairs_max).into_vec();
+    pick.sort_unstable();
+    Ok(pick)
 }
 
 /// `homogenization_score(items, 'rougel')`, unrounded: exact up to
@@ -222,26 +316,10 @@ pub fn homogenization(
     pairs_max: usize,
     seed: u64,
 ) -> Result<Homogenization, String> {
-    if items.len() < 2 {
-        return Err(format!("{} item(s): pairs need at least 2", items.len()));
-    }
-    if pairs_max < 2 {
-        return Err(format!(
-            "--pairs-max {pairs_max}: pairs need at least 2 items"
-        ));
-    }
-    if items.len() <= pairs_max {
-        return Ok(Homogenization {
-            score: exact(items),
-            items: items.len(),
-        });
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut pick = rand::seq::index::sample(&mut rng, items.len(), pairs_max).into_vec();
-    pick.sort_unstable();
+    let pick = chosen(items.len(), pairs_max, seed)?;
     let sample: Vec<&str> = pick.iter().map(|&i| items[i]).collect();
     Ok(Homogenization {
-        score: exact(&sample),
+        score: Pairs::new(&sample).score(),
         items: sample.len(),
     })
 }
@@ -302,5 +380,23 @@ mod tests {
         let h1 = homogenization(&items, 3, 9).unwrap();
         assert_eq!(h1.items, 3);
         assert_eq!(h1, homogenization(&items, 3, 9).unwrap());
+    }
+
+    #[test]
+    fn resampled_scores_equal_the_score_of_the_repeated_items() {
+        let items = ["a b c", "a b d", "x y", "a c", "b c d", "..."];
+        let p = Pairs::new(&items);
+        assert_eq!(p.resampled(&[1; 6]), Some(p.score()));
+        for w in [[2u32, 0, 1, 3, 0, 1], [0, 1, 0, 0, 4, 0], [1, 1, 0, 0, 0, 2]] {
+            let rep: Vec<&str> = items
+                .iter()
+                .zip(w)
+                .flat_map(|(s, k)| std::iter::repeat_n(*s, k as usize))
+                .collect();
+            let want = Pairs::new(&rep).score();
+            let got = p.resampled(&w).unwrap();
+            assert!((got - want).abs() < 1e-12, "{w:?}: {got} vs {want}");
+        }
+        assert_eq!(p.resampled(&[0, 0, 1, 0, 0, 0]), None);
     }
 }

@@ -18,11 +18,19 @@
 //!   items and on a seeded sample of that many items above it
 //!   (`homogenization_items` records how many);
 //! * [`minhash`]: `near_duplicate_share`, items with another item of
-//!   estimated Jaccard ≥ 0.8 over word 5-gram shingles.
+//!   estimated Jaccard ≥ 0.8 over word 5-gram shingles, and
+//!   `near_duplicate_jaccard_se`, the standard error of that estimate at
+//!   the threshold (√(0.8 · 0.2 / 128) ≈ 0.035).
 //!
 //! The package rounds compression ratios, n-gram diversity and
-//! homogenization to 3 decimals; the columns are the same computations
-//! unrounded.
+//! homogenization to 3 decimals (Python's `round`); so do these columns
+//! ([`round3`]), so that they are the values the package returns.
+//! `self_repetition_score` is not rounded (nor is it by the package).
+//!
+//! Undefined values (with the reason): every column of an empty corpus;
+//! n-gram diversity with fewer than 4 tokens; homogenization with fewer
+//! than 2 items (or `--pairs-max` below 2); `distinct_n` when no item has
+//! n tokens.
 
 pub mod compression;
 pub mod homogenization;
@@ -48,7 +56,17 @@ pub const COLUMNS: &[&str] = &[
     "distinct_3",
     "distinct_4",
     "near_duplicate_share",
+    "near_duplicate_jaccard_se",
 ];
+
+/// Python's `round(v, 3)`, as the package rounds: the decimal nearest to
+/// the binary value, ties to even, read back as the nearest double.
+pub fn round3(v: Val) -> Val {
+    match v {
+        Val::Float(x) => Val::float(format!("{x:.3}").parse().unwrap_or(f64::NAN)),
+        other => other,
+    }
+}
 
 /// What the group keeps of a corpus: each item's text under its position
 /// key (merging is a union of disjoint keys, so order-independent).
@@ -72,18 +90,85 @@ impl State {
         }
     }
 
+    /// The items, in corpus order.
+    pub fn items(&self) -> Vec<&str> {
+        self.items.values().map(String::as_str).collect()
+    }
+
     /// The finished columns.
     pub fn columns(&self, cx: &Context) -> Vec<Column> {
-        let items: Vec<&str> = self.items.values().map(String::as_str).collect();
         let o = cx.extended;
-        compute(&items, o.pairs_max, o.seed)
+        compute(&self.items(), o.pairs_max, o.seed)
     }
+
+    /// The pairwise F1 of the items homogenization uses (the seeded sample
+    /// above `pairs_max`), for its value on resampled corpora.
+    pub fn prepare(&self, pairs_max: usize, seed: u64) -> Prepared {
+        let items = self.items();
+        match homogenization::chosen(items.len(), pairs_max, seed) {
+            Ok(pick) => {
+                let sample: Vec<&str> = pick.iter().map(|&i| items[i]).collect();
+                Prepared {
+                    pairs: Some(homogenization::Pairs::new(&sample)),
+                    pick,
+                }
+            }
+            Err(_) => Prepared::default(),
+        }
+    }
+}
+
+/// A corpus's homogenization pairs, prepared once for its value on
+/// multisets of the corpus's items (`compare`'s bootstrap).
+#[derive(Debug, Clone, Default)]
+pub struct Prepared {
+    /// Indices (corpus order) of the items the pairs are of.
+    pick: Vec<usize>,
+    pairs: Option<homogenization::Pairs>,
+}
+
+impl Prepared {
+    /// The columns resampling estimates, on the multiset where corpus item
+    /// i appears `w[i]` times: `homogenization_score_rougel` (rounded as
+    /// the package rounds) on the copies of the items it uses.
+    pub fn columns(&self, w: &[u32]) -> Vec<Column> {
+        let v = match &self.pairs {
+            Some(p) => {
+                let sub: Vec<u32> = self.pick.iter().map(|&i| w[i]).collect();
+                match p.resampled(&sub) {
+                    Some(h) => round3(Val::float(h)),
+                    None => Val::Undefined("fewer than 2 items drawn".into()),
+                }
+            }
+            None => Val::Undefined("no pairs".into()),
+        };
+        vec![Column::new(COLUMNS[4], v)]
+    }
+}
+
+/// The standard error of the MinHash estimate of a Jaccard similarity J
+/// from `k` slots, √(J(1 − J)/k).
+pub fn jaccard_se(j: f64, k: usize) -> f64 {
+    (j * (1.0 - j) / k as f64).sqrt()
 }
 
 /// The group's columns for `items` in corpus order; pairwise measures on
 /// at most `pairs_max` items (a sample drawn with `seed` above it).
 pub fn compute(items: &[&str], pairs_max: usize, seed: u64) -> Vec<Column> {
-    let ((gz, xz), ((ngram, selfrep, distinct), (homog, near))) = rayon::join(
+    let mut cols = base_columns(items, seed);
+    let (homog_val, homog_items) = match homogenization::homogenization(items, pairs_max, seed) {
+        Ok(h) => (round3(Val::float(h.score)), Val::Int(h.items as u64)),
+        Err(why) => (Val::Undefined(why.clone()), Val::Undefined(why)),
+    };
+    cols.insert(4, Column::new(COLUMNS[4], homog_val));
+    cols.insert(5, Column::new(COLUMNS[5], homog_items));
+    cols
+}
+
+/// Every column but the two of homogenization, in order (the measures in
+/// parallel).
+pub fn base_columns(items: &[&str], seed: u64) -> Vec<Column> {
+    let ((gz, xz), ((ngram, selfrep, distinct), near)) = rayon::join(
         || {
             rayon::join(
                 || compression::gzip_ratio(items),
@@ -99,31 +184,27 @@ pub fn compute(items: &[&str], pairs_max: usize, seed: u64) -> Vec<Column> {
                         ngrams::distinct_n(items, 4),
                     )
                 },
-                || {
-                    rayon::join(
-                        || homogenization::homogenization(items, pairs_max, seed),
-                        || minhash::near_duplicate_share(items, &minhash::Params::new(seed)),
-                    )
-                },
+                || minhash::near_duplicate_share(items, &minhash::Params::new(seed)),
             )
         },
     );
-    let (homog_val, homog_items) = match homog {
-        Ok(h) => (Val::float(h.score), Val::Int(h.items as u64)),
-        Err(why) => (Val::Undefined(why.clone()), Val::Undefined(why)),
+    let p = minhash::Params::new(seed);
+    let se = if items.is_empty() {
+        Val::Undefined("empty corpus".into())
+    } else {
+        Val::float(jaccard_se(p.threshold, p.slots()))
     };
     let mut cols = vec![
-        Column::new(COLUMNS[0], gz),
-        Column::new(COLUMNS[1], xz),
-        Column::new(COLUMNS[2], ngram),
+        Column::new(COLUMNS[0], round3(gz)),
+        Column::new(COLUMNS[1], round3(xz)),
+        Column::new(COLUMNS[2], round3(ngram)),
         Column::new(COLUMNS[3], selfrep),
-        Column::new(COLUMNS[4], homog_val),
-        Column::new(COLUMNS[5], homog_items),
     ];
     for (name, v) in COLUMNS[6..10].iter().zip(distinct) {
         cols.push(Column::new(name, v));
     }
     cols.push(Column::new(COLUMNS[10], near));
+    cols.push(Column::new(COLUMNS[11], se));
     cols
 }
 
@@ -155,9 +236,27 @@ mod tests {
             let v = get(n).as_f64().unwrap();
             assert!((v - want).abs() < 1e-12, "{n}: {v} vs {want}");
         };
-        close("ngram_diversity_score", 2.831918081918082);
+        // (the package rounds n-gram diversity and homogenization to 3 places)
+        close("ngram_diversity_score", 2.832);
         close("self_repetition_score", 0.7324081924454066);
-        close("homogenization_score_rougel", 0.2777777777777778);
+        close("homogenization_score_rougel", 0.278);
         assert_eq!(get("homogenization_items"), Val::Int(3));
+        assert!((get("near_duplicate_jaccard_se").as_f64().unwrap() - 0.0353553).abs() < 1e-6);
+    }
+
+    #[test]
+    fn rounding_is_pythons_round_to_three_places() {
+        // Python: 1.0005 -> 1.0 and 1.2345 -> 1.234 (stored below the tie),
+        // 2.0015 -> 2.002 and 0.0005 -> 0.001 (stored above it)
+        for (x, want) in [
+            (1.0005, 1.0),
+            (1.2345, 1.234),
+            (2.0015, 2.002),
+            (0.0005, 0.001),
+            (6.403414195867026, 6.403),
+        ] {
+            assert_eq!(round3(Val::Float(x)), Val::Float(want), "{x}");
+        }
+        assert_eq!(round3(Val::Int(3)), Val::Int(3));
     }
 }

@@ -2,7 +2,7 @@
 //! every shared corpus (`../shared/peers/results-diversity/*.json`: values
 //! within ±0.001, compression ratios within ±0.02, homogenization where
 //! the peer computed it, our distinct-n definition exactly), the
-//! near-duplicate estimate against exact Jaccard, sampling, undefined
+//! near-duplicate share against exact Jaccard, sampling, undefined
 //! values, the report's table and compare's intervals.
 
 mod common;
@@ -68,7 +68,8 @@ fn check_corpus(n: &str, o: &serde_json::Value, worst: &mut HashMap<&'static str
         "{n}: near-duplicate share {share} below the exact repeats ({distinct} distinct of {items})"
     );
     assert!(share <= 1.0);
-    assert!((o["near_duplicate_jaccard_se"].as_f64().unwrap() - 0.035355).abs() < 1e-5);
+    let miss = o["near_duplicate_miss_probability"].as_f64().unwrap();
+    assert!((4.6e-8..4.8e-8).contains(&miss), "{n}: {miss}");
 }
 
 #[test]
@@ -99,7 +100,7 @@ fn shingles(item: &str) -> BTreeSet<String> {
 }
 
 #[test]
-fn near_duplicates_agree_with_exact_jaccard_away_from_the_threshold() {
+fn near_duplicates_equal_exact_jaccard() {
     let sh = shared();
     let lines = |file: &str| std::fs::read_to_string(sh.join(file)).unwrap();
     let rt1 = lines("corpora/rt1/fractal20220817_instructions_multinet.txt");
@@ -146,17 +147,10 @@ fn near_duplicates_agree_with_exact_jaccard_away_from_the_threshold() {
         let est = o["near_duplicate_share"].as_f64().unwrap();
         let n = items.len() as f64;
         let share = |t: f64| best.iter().filter(|&&b| b >= t).count() as f64 / n;
-        // the estimate's error (0.035 at J = 0.8) only moves items whose
-        // nearest item is within about 3 standard errors of the threshold
-        assert!(
-            share(0.9) <= est + 1e-12 && est <= share(0.7) + 1e-12,
-            "{name}: estimate {est} outside [{}, {}] (exact {})",
-            share(0.9),
-            share(0.7),
-            share(0.8)
-        );
-        eprintln!("{name}: near-duplicate share {est}, exact {}", share(0.8));
-        seen_dups |= share(0.9) > 0.0;
+        // LSH candidates decided on exact Jaccard: only a missed pair
+        // (probability below 5e-8 each) could make them differ
+        assert_eq!(est, share(0.8), "{name}");
+        seen_dups |= share(0.8) > 0.0 && share(0.7) > share(0.8);
     }
     assert!(seen_dups, "the check needs near-duplicates");
 }

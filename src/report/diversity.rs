@@ -37,7 +37,7 @@ const CSV_COLUMNS: [&str; 12] = [
     "distinct_3",
     "distinct_4",
     "near_duplicate_share",
-    "near_duplicate_jaccard_se",
+    "near_duplicate_miss_probability",
 ];
 
 fn value<'a>(row: &'a Row, col: &str) -> Option<&'a Val> {
@@ -63,7 +63,7 @@ pub fn markdown(rows: &[Row]) -> String {
         return String::new();
     }
     let mut out = format!(
-        "\n## Dataset diversity\n\ndiversity 0.3.1 on the items: compression ratios (gzip, xz), n-gram diversity (n = 1..4), self-repetition (4-grams), homogenization (mean ROUGE-L F1 over pairs; seeded sample of 500 items above 500); distinct-2 (lowercased words within items); share of items with a near-duplicate (MinHash Jaccard ≥ 0.8 over word 5-grams).\n\n| Dataset | {} |\n|---|{}\n",
+        "\n## Dataset diversity\n\ndiversity 0.3.1 on the items: compression ratios (gzip, xz), n-gram diversity (n = 1..4), self-repetition (4-grams), homogenization (mean ROUGE-L F1 over pairs; seeded sample of 500 items above 500); distinct-2 (lowercased words within items); share of items with a near-duplicate (Jaccard ≥ 0.8 over word 5-grams, MinHash LSH candidates).\n\n| Dataset | {} |\n|---|{}\n",
         SHOWN.map(|(_, h)| h).join(" | "),
         "---:|".repeat(SHOWN.len())
     );

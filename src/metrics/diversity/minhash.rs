@@ -1,19 +1,20 @@
 //! `near_duplicate_share`: the share of items that have another item whose
-//! estimated Jaccard similarity is at least a threshold (0.8).
+//! Jaccard similarity is at least a threshold (0.8).
 //!
 //! Each item's tokens are `item.lower().split()`; its shingles are its
-//! word 5-grams (an item shorter than 5 tokens is one shingle). A shingle
-//! is hashed with xxh3 and mapped by `k` = 128 seeded universal hashes
-//! `(a·x + b) mod (2^61 − 1)`; the signature keeps each one's minimum. Two
-//! items' Jaccard J is estimated by the share of equal signature slots,
-//! an unbiased estimate with standard error √(J(1 − J)/k) (0.035 at
-//! J = 0.8, k = 128).
-//!
-//! Items with identical signatures are near-duplicates of each other.
-//! Distinct signatures are paired by LSH banding (32 bands of 4 slots: a
-//! pair with J = 0.8 shares a band with probability 1 − (1 − 0.8⁴)³² ≈
-//! 1 − 5·10⁻⁸, so the banding loses practically no pair at the threshold)
-//! and every candidate pair is checked on its whole signature.
+//! word 5-grams (an item shorter than 5 tokens is one shingle), each kept
+//! as its 64-bit xxh3. Items with the same shingle set are near-duplicates
+//! of each other (J = 1). Distinct sets are paired by MinHash LSH: `k` =
+//! 128 seeded universal hashes `(a·x + b) mod (2^61 − 1)` of the shingles,
+//! each slot the minimum, cut into 32 bands of 4 slots; two sets sharing a
+//! band are a candidate pair, and every candidate pair is decided on its
+//! exact Jaccard of the two shingle sets. So no pair below the threshold
+//! is ever counted, and the only error is a pair at or above it that
+//! shares no band: with probability (1 − J⁴)³², at most 4.7·10⁻⁸ per pair
+//! (J = 0.8; [`miss_probability`]). Deciding on the 128-slot estimate
+//! instead (standard error √(J(1 − J)/128) = 0.035 at J = 0.8) counted
+//! 0.626 of Language-Table play's items against an exact 0.548, as many
+//! of its items have a nearest item just below 0.8.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -81,30 +82,54 @@ impl Params {
         self.coef.len()
     }
 
-    /// The MinHash signature of `text`; `None` without tokens.
-    pub fn signature(&self, text: &str) -> Option<Vec<u64>> {
+    /// The sorted, distinct shingle hashes of `text`; `None` without
+    /// tokens.
+    pub fn shingles(&self, text: &str) -> Option<Vec<u64>> {
         let lower = text.to_lowercase();
         let toks: Vec<&str> = py_split(&lower).collect();
         if toks.is_empty() {
             return None;
         }
         let w = self.shingle.min(toks.len());
-        let mut sig = vec![u64::MAX; self.slots()];
         let mut buf = String::new();
-        for sh in toks.windows(w) {
-            buf.clear();
-            for (i, t) in sh.iter().enumerate() {
-                if i > 0 {
-                    buf.push(' ');
+        let mut out: Vec<u64> = toks
+            .windows(w)
+            .map(|sh| {
+                buf.clear();
+                for (i, t) in sh.iter().enumerate() {
+                    if i > 0 {
+                        buf.push(' ');
+                    }
+                    buf.push_str(t);
                 }
-                buf.push_str(t);
-            }
-            let x = xxh3_64(buf.as_bytes()) % MERSENNE;
+                xxh3_64(buf.as_bytes())
+            })
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        Some(out)
+    }
+
+    /// The MinHash signature of a shingle set.
+    pub fn signature_of(&self, shingles: &[u64]) -> Vec<u64> {
+        let mut sig = vec![u64::MAX; self.slots()];
+        for &h in shingles {
+            let x = h % MERSENNE;
             for (s, &(a, b)) in sig.iter_mut().zip(&self.coef) {
                 *s = (*s).min(mod_mersenne(u128::from(a) * u128::from(x) + u128::from(b)));
             }
         }
-        Some(sig)
+        sig
+    }
+
+    /// The MinHash signature of `text`; `None` without tokens.
+    pub fn signature(&self, text: &str) -> Option<Vec<u64>> {
+        self.shingles(text).map(|s| self.signature_of(&s))
+    }
+
+    /// The probability that a pair of Jaccard `j` shares no band.
+    pub fn miss_probability(&self, j: f64) -> f64 {
+        (1.0 - j.powi(self.rows as i32)).powi(self.bands as i32)
     }
 }
 
@@ -114,52 +139,48 @@ pub fn estimate(a: &[u64], b: &[u64]) -> f64 {
     eq as f64 / a.len() as f64
 }
 
-/// Whether two signatures' estimate reaches `need` equal slots, stopping
-/// as soon as it cannot.
-fn reaches(a: &[u64], b: &[u64], need: usize) -> bool {
-    let allowed = a.len() - need;
-    let mut miss = 0;
-    for (x, y) in a.iter().zip(b) {
-        if x != y {
-            miss += 1;
-            if miss > allowed {
-                return false;
+/// Exact Jaccard of two sorted, distinct sets.
+pub fn jaccard(a: &[u64], b: &[u64]) -> f64 {
+    let (mut i, mut j, mut inter) = (0, 0, 0usize);
+    while i < a.len() && j < b.len() {
+        match a[i].cmp(&b[j]) {
+            std::cmp::Ordering::Less => i += 1,
+            std::cmp::Ordering::Greater => j += 1,
+            std::cmp::Ordering::Equal => {
+                inter += 1;
+                i += 1;
+                j += 1;
             }
         }
     }
-    true
+    let union = a.len() + b.len() - inter;
+    if union == 0 {
+        1.0
+    } else {
+        inter as f64 / union as f64
+    }
 }
 
-/// For each item, whether another item's estimated Jaccard reaches the
-/// threshold.
+/// For each item, whether another item's Jaccard reaches the threshold
+/// (see the module notes).
 pub fn near_duplicates(items: &[&str], p: &Params) -> Vec<bool> {
-    let sigs: Vec<Option<Vec<u64>>> = items.par_iter().map(|s| p.signature(s)).collect();
-    let k = p.slots();
-    let need = (p.threshold * k as f64).ceil() as usize;
-    // identical signatures
-    let mut groups: FxHashMap<u128, Vec<usize>> = FxHashMap::default();
-    for (i, s) in sigs.iter().enumerate() {
+    let sets: Vec<Option<Vec<u64>>> = items.par_iter().map(|s| p.shingles(s)).collect();
+    // identical shingle sets, in order of their first item
+    let mut groups: FxHashMap<&[u64], Vec<usize>> = FxHashMap::default();
+    for (i, s) in sets.iter().enumerate() {
         if let Some(s) = s {
-            let bytes: Vec<u8> = s.iter().flat_map(|v| v.to_le_bytes()).collect();
-            groups.entry(xxh3_128(&bytes)).or_default().push(i);
+            groups.entry(s.as_slice()).or_default().push(i);
         }
     }
-    let mut reps: Vec<&Vec<usize>> = groups.values().collect();
-    reps.sort_unstable_by_key(|g| g[0]);
-    let mut marked = vec![false; reps.len()];
-    for (m, g) in marked.iter_mut().zip(&reps) {
-        *m = g.len() > 1;
-    }
-    // banding over distinct signatures
-    let sig_of = |r: usize| {
-        sigs[reps[r][0]]
-            .as_deref()
-            .expect("grouped items have signatures")
-    };
+    let mut reps: Vec<(&[u64], Vec<usize>)> = groups.into_iter().collect();
+    reps.sort_unstable_by_key(|g| g.1[0]);
+    let mut marked: Vec<bool> = reps.iter().map(|g| g.1.len() > 1).collect();
+    let sigs: Vec<Vec<u64>> = reps.par_iter().map(|g| p.signature_of(g.0)).collect();
+    // banding over distinct sets; candidates decided exactly
     for band in 0..p.bands {
         let mut buckets: FxHashMap<u128, Vec<usize>> = FxHashMap::default();
-        for r in 0..reps.len() {
-            let s = &sig_of(r)[band * p.rows..(band + 1) * p.rows];
+        for (r, sig) in sigs.iter().enumerate() {
+            let s = &sig[band * p.rows..(band + 1) * p.rows];
             let bytes: Vec<u8> = s.iter().flat_map(|v| v.to_le_bytes()).collect();
             buckets.entry(xxh3_128(&bytes)).or_default().push(r);
         }
@@ -171,7 +192,7 @@ pub fn near_duplicates(items: &[&str], p: &Params) -> Vec<bool> {
                     if marked[ra] && marked[rb] {
                         continue;
                     }
-                    if reaches(sig_of(ra), sig_of(rb), need) {
+                    if jaccard(reps[ra].0, reps[rb].0) >= p.threshold {
                         marked[ra] = true;
                         marked[rb] = true;
                     }
@@ -182,7 +203,7 @@ pub fn near_duplicates(items: &[&str], p: &Params) -> Vec<bool> {
     let mut out = vec![false; items.len()];
     for (g, &m) in reps.iter().zip(&marked) {
         if m {
-            for &i in g.iter() {
+            for &i in &g.1 {
                 out[i] = true;
             }
         }

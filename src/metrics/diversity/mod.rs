@@ -18,9 +18,9 @@
 //!   items and on a seeded sample of that many items above it
 //!   (`homogenization_items` records how many);
 //! * [`minhash`]: `near_duplicate_share`, items with another item of
-//!   estimated Jaccard ≥ 0.8 over word 5-gram shingles, and
-//!   `near_duplicate_jaccard_se`, the standard error of that estimate at
-//!   the threshold (√(0.8 · 0.2 / 128) ≈ 0.035).
+//!   Jaccard ≥ 0.8 over word 5-gram shingles (MinHash LSH candidates,
+//!   decided on their exact Jaccard), and `near_duplicate_miss_probability`,
+//!   the probability that LSH misses a pair at the threshold (4.7·10⁻⁸).
 //!
 //! The package rounds compression ratios, n-gram diversity and
 //! homogenization to 3 decimals (Python's `round`); so do these columns
@@ -56,7 +56,7 @@ pub const COLUMNS: &[&str] = &[
     "distinct_3",
     "distinct_4",
     "near_duplicate_share",
-    "near_duplicate_jaccard_se",
+    "near_duplicate_miss_probability",
 ];
 
 /// Python's `round(v, 3)`, as the package rounds: the decimal nearest to
@@ -146,12 +146,6 @@ impl Prepared {
     }
 }
 
-/// The standard error of the MinHash estimate of a Jaccard similarity J
-/// from `k` slots, √(J(1 − J)/k).
-pub fn jaccard_se(j: f64, k: usize) -> f64 {
-    (j * (1.0 - j) / k as f64).sqrt()
-}
-
 /// The group's columns for `items` in corpus order; pairwise measures on
 /// at most `pairs_max` items (a sample drawn with `seed` above it).
 pub fn compute(items: &[&str], pairs_max: usize, seed: u64) -> Vec<Column> {
@@ -189,10 +183,10 @@ pub fn base_columns(items: &[&str], seed: u64) -> Vec<Column> {
         },
     );
     let p = minhash::Params::new(seed);
-    let se = if items.is_empty() {
+    let miss = if items.is_empty() {
         Val::Undefined("empty corpus".into())
     } else {
-        Val::float(jaccard_se(p.threshold, p.slots()))
+        Val::float(p.miss_probability(p.threshold))
     };
     let mut cols = vec![
         Column::new(COLUMNS[0], round3(gz)),
@@ -204,7 +198,7 @@ pub fn base_columns(items: &[&str], seed: u64) -> Vec<Column> {
         cols.push(Column::new(name, v));
     }
     cols.push(Column::new(COLUMNS[10], near));
-    cols.push(Column::new(COLUMNS[11], se));
+    cols.push(Column::new(COLUMNS[11], miss));
     cols
 }
 
@@ -241,7 +235,8 @@ mod tests {
         close("self_repetition_score", 0.7324081924454066);
         close("homogenization_score_rougel", 0.278);
         assert_eq!(get("homogenization_items"), Val::Int(3));
-        assert!((get("near_duplicate_jaccard_se").as_f64().unwrap() - 0.0353553).abs() < 1e-6);
+        let miss = get("near_duplicate_miss_probability").as_f64().unwrap();
+        assert!((4.6e-8..4.8e-8).contains(&miss), "{miss}");
     }
 
     #[test]

@@ -386,7 +386,7 @@ mod tests {
     fn resampled_scores_equal_the_score_of_the_repeated_items() {
         let items = ["a b c", "a b d", "x y", "a c", "b c d", "..."];
         let p = Pairs::new(&items);
-        assert_eq!(p.resampled(&[1; 6]), Some(p.score()));
+        assert!((p.resampled(&[1; 6]).unwrap() - p.score()).abs() < 1e-12);
         for w in [[2u32, 0, 1, 3, 0, 1], [0, 1, 0, 0, 4, 0], [1, 1, 0, 0, 0, 2]] {
             let rep: Vec<&str> = items
                 .iter()

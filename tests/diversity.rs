@@ -40,7 +40,10 @@ fn check_corpus(n: &str, o: &serde_json::Value, worst: &mut HashMap<&'static str
             None => {
                 // only homogenization is ever skipped by the peer (above 500 items)
                 assert_eq!(col, "homogenization_score_rougel", "{n}: peer lacks {col}");
-                assert!(dv["skipped"][col].is_string(), "{n}: {col} neither value nor skip");
+                assert!(
+                    dv["skipped"][col].is_string(),
+                    "{n}: {col} neither value nor skip"
+                );
                 assert!(items > 500, "{n}: peer skipped {col} at {items} items");
                 assert!(ours.is_some(), "{n}: {col} undefined on {items} items");
                 assert_eq!(o["homogenization_items"], 500, "{n}: sample size");
@@ -48,7 +51,10 @@ fn check_corpus(n: &str, o: &serde_json::Value, worst: &mut HashMap<&'static str
         }
     }
     if items <= 500 {
-        assert_eq!(o["homogenization_items"], items, "{n}: homogenization on all items");
+        assert_eq!(
+            o["homogenization_items"], items,
+            "{n}: homogenization on all items"
+        );
     }
     // our distinct-n: the peer script's definition, exactly the same counts
     let dn = &dv["distinct_n_whitespace_lower"];
@@ -110,12 +116,19 @@ fn near_duplicates_equal_exact_jaccard() {
         (
             "rt1",
             "corpora/rt1/fractal20220817_instructions_multinet.txt".into(),
-            rt1.lines().map(str::trim).filter(|l| !l.is_empty()).collect(),
+            rt1.lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect(),
         ),
         (
             "bridge",
             "corpora/bridge/bridge_oxe_instructions_multinet.txt".into(),
-            bridge.lines().map(str::trim).filter(|l| !l.is_empty()).collect(),
+            bridge
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect(),
         ),
         (
             "language_table_play",
@@ -143,7 +156,11 @@ fn near_duplicates_equal_exact_jaccard() {
         }
         let spec = format!("{name}={}", sh.join(spec).display());
         let o = &analyze_json(&["--metrics", "diversity", &spec])[0];
-        assert_eq!(o["items"], items.len() as u64, "{name}: same items as the reader");
+        assert_eq!(
+            o["items"],
+            items.len() as u64,
+            "{name}: same items as the reader"
+        );
         let est = o["near_duplicate_share"].as_f64().unwrap();
         let n = items.len() as f64;
         let share = |t: f64| best.iter().filter(|&&b| b >= t).count() as f64 / n;
@@ -186,13 +203,28 @@ fn homogenization_samples_pairs_max_items_with_the_seed() {
     assert_eq!(a, run("60", "1"), "same seed, same sample");
     assert_ne!(a.0, b.0, "another seed, another sample");
     for v in [a.0, b.0] {
-        assert!((v - full.0).abs() < 0.05, "sample {v} vs all items {}", full.0);
+        assert!(
+            (v - full.0).abs() < 0.05,
+            "sample {v} vs all items {}",
+            full.0
+        );
     }
     // too many pairs to hold: a usage error
-    let r = corplex(&["analyze", "-q", "--metrics", "diversity", "--pairs-max", "5001", &rt1]);
+    let r = corplex(&[
+        "analyze",
+        "-q",
+        "--metrics",
+        "diversity",
+        "--pairs-max",
+        "5001",
+        &rt1,
+    ]);
     assert_eq!(r.status.code(), Some(2));
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(err.contains("--pairs-max 5001") && err.lines().count() == 1, "{err}");
+    assert!(
+        err.contains("--pairs-max 5001") && err.lines().count() == 1,
+        "{err}"
+    );
 }
 
 #[test]
@@ -256,8 +288,16 @@ fn report_has_the_dataset_diversity_table_csv_and_plot() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("data");
     std::fs::create_dir_all(&data).unwrap();
-    write(&data, "a.txt", b"pick up the red block\npick up the red block\nput the block down\n");
-    write(&data, "b.txt", b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n");
+    write(
+        &data,
+        "a.txt",
+        b"pick up the red block\npick up the red block\nput the block down\n",
+    );
+    write(
+        &data,
+        "b.txt",
+        b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n",
+    );
     let mut reg = String::new();
     for (id, label) in [("a", "A"), ("b", "B")] {
         reg.push_str(&format!(
@@ -280,17 +320,34 @@ fn report_has_the_dataset_diversity_table_csv_and_plot() {
     let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
     assert!(md.contains("## Dataset diversity"), "{md}");
     // A: two of its three items are copies (near-duplicates), B: none
-    let a = md.lines().find(|l| l.starts_with("| A | ") && l.ends_with("| 0.667 |"));
+    let a = md
+        .lines()
+        .find(|l| l.starts_with("| A | ") && l.ends_with("| 0.667 |"));
     assert!(a.is_some(), "{md}");
-    assert!(md.lines().any(|l| l.starts_with("| B | ") && l.ends_with("| 1.000 | 0.000 |")), "{md}");
+    assert!(
+        md.lines()
+            .any(|l| l.starts_with("| B | ") && l.ends_with("| 1.000 | 0.000 |")),
+        "{md}"
+    );
     let csv = std::fs::read_to_string(out.join("dataset_diversity.csv")).unwrap();
     let header = csv.lines().next().unwrap();
-    assert!(header.starts_with("id,label,group,compression_ratio_gzip,compression_ratio_xz,ngram_diversity_score,"), "{header}");
-    assert!(csv.lines().nth(2).unwrap().starts_with("b,B,robotics,"), "{csv}");
+    assert!(
+        header.starts_with(
+            "id,label,group,compression_ratio_gzip,compression_ratio_xz,ngram_diversity_score,"
+        ),
+        "{header}"
+    );
+    assert!(
+        csv.lines().nth(2).unwrap().starts_with("b,B,robotics,"),
+        "{csv}"
+    );
     let png = std::fs::read(out.join("dataset_diversity.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let tex = std::fs::read_to_string(out.join("tables.tex")).unwrap();
-    assert!(tex.contains("Dataset diversity") && tex.contains("{lrrrrrrr}"), "{tex}");
+    assert!(
+        tex.contains("Dataset diversity") && tex.contains("{lrrrrrrr}"),
+        "{tex}"
+    );
 }
 
 #[test]
@@ -322,7 +379,10 @@ fn compare_gives_an_interval_for_homogenization_only() {
     let rt1 = &v["corpora"][1]["metrics"];
     // the point values are analyze's (the package's, see the parity test)
     let peer = peer_result("rt1");
-    for (col, tol) in [("homogenization_score_rougel", 1e-3), ("compression_ratio_gzip", 0.02)] {
+    for (col, tol) in [
+        ("homogenization_score_rougel", 1e-3),
+        ("compression_ratio_gzip", 0.02),
+    ] {
         let (a, b) = (
             rt1[col][0].as_f64().unwrap(),
             peer["diversity"]["values"][col].as_f64().unwrap(),
@@ -334,7 +394,10 @@ fn compare_gives_an_interval_for_homogenization_only() {
         .as_array()
         .expect("homogenization interval");
     let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
-    assert!(lo <= h && h <= hi && lo < hi && hi - lo < 0.1, "{lo} {h} {hi}");
+    assert!(
+        lo <= h && h <= hi && lo < hi && hi - lo < 0.1,
+        "{lo} {h} {hi}"
+    );
     for col in [
         "compression_ratio_gzip",
         "ngram_diversity_score",
@@ -347,7 +410,8 @@ fn compare_gives_an_interval_for_homogenization_only() {
     }
     let csv = std::fs::read_to_string(out_dir.join("compare.csv")).unwrap();
     assert!(
-        csv.lines().any(|l| l.starts_with("rt1,raw,homogenization_score_rougel,")),
+        csv.lines()
+            .any(|l| l.starts_with("rt1,raw,homogenization_score_rougel,")),
         "{csv}"
     );
 }

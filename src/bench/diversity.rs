@@ -135,7 +135,9 @@ fn corpus_rows(args: &BenchConfig, s: &str) -> Result<Vec<DiversityRow>> {
         },
     ];
     let h = n.min(HOMOGENIZATION_ITEMS);
-    let (homog_s, homog) = best(repeat, || homogenization::homogenization(&items[..h], h, seed));
+    let (homog_s, homog) = best(repeat, || {
+        homogenization::homogenization(&items[..h], h, seed)
+    });
     let homog = homog.ok().map(|x| x.score);
     let p = match &args.python {
         Some(py) => Some(peer(py, args, s)?),
@@ -154,7 +156,10 @@ fn corpus_rows(args: &BenchConfig, s: &str) -> Result<Vec<DiversityRow>> {
         let x = &p["measures"][m];
         (x["seconds"].as_f64(), x["value"].as_f64())
     };
-    let row = |measure: String, items: usize, ours: (f64, Option<f64>), peer: (Option<f64>, Option<f64>)| DiversityRow {
+    let row = |measure: String,
+               items: usize,
+               ours: (f64, Option<f64>),
+               peer: (Option<f64>, Option<f64>)| DiversityRow {
         corpus: spec.name.clone(),
         measure,
         items,
@@ -189,7 +194,10 @@ fn corpus_rows(args: &BenchConfig, s: &str) -> Result<Vec<DiversityRow>> {
     rows.push(row(
         format!("homogenization_first_{h}"),
         h,
-        (homog_s, homog.map(|v| div::round3(Val::Float(v)).as_f64().unwrap_or(v))),
+        (
+            homog_s,
+            homog.map(|v| div::round3(Val::Float(v)).as_f64().unwrap_or(v)),
+        ),
         (
             ph.and_then(|x| x["seconds"].as_f64()),
             ph.and_then(|x| x["value"].as_f64()),

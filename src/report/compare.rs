@@ -169,6 +169,9 @@ fn metric_values(s: &Summary) -> [Option<f64>; 8] {
     ]
 }
 
+/// A value and its 95% interval (none where the metric has none).
+type WithCi = (f64, Option<(f64, f64)>);
+
 /// The appended groups' columns of `s` (all but those named like one of
 /// [`METRICS`]), with a bias-corrected interval for the bootstrapped ones
 /// ([`Appended::bootstrapped`]) from `b` resamples of its `n` items.
@@ -178,7 +181,7 @@ fn appended_with_ci(
     n: usize,
     b: usize,
     seed: u64,
-) -> Vec<(String, (f64, Option<(f64, f64)>))> {
+) -> Vec<(String, WithCi)> {
     let mut reps: Vec<Vec<crate::metrics::extended::Column>> = Vec::new();
     if !ap.is_empty() {
         // one seed for the appended groups, after the fixed metrics' seeds

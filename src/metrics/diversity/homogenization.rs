@@ -106,7 +106,7 @@ fn lcs(peq: &Peq, row_of: &[u32], b: &[u32], v: &mut Vec<u64>) -> usize {
     }
     let mut zeros = 0usize;
     for (k, &vk) in v.iter().enumerate() {
-        let bits = if k + 1 == w && peq.len % 64 != 0 {
+        let bits = if k + 1 == w && !peq.len.is_multiple_of(64) {
             peq.len % 64
         } else {
             64
@@ -274,9 +274,9 @@ impl Pairs {
                 continue;
             }
             let mut row = 0.0;
-            for j in i + 1..self.n {
-                if w[j] != 0 {
-                    row += f64::from(w[j]) * self.at(i, j);
+            for (j, &wj) in w.iter().enumerate().take(self.n).skip(i + 1) {
+                if wj != 0 {
+                    row += f64::from(wj) * self.at(i, j);
                 }
             }
             sum += 2.0 * wi * row + wi * (wi - 1.0) * self.own[i];
@@ -387,7 +387,11 @@ mod tests {
         let items = ["a b c", "a b d", "x y", "a c", "b c d", "..."];
         let p = Pairs::new(&items);
         assert!((p.resampled(&[1; 6]).unwrap() - p.score()).abs() < 1e-12);
-        for w in [[2u32, 0, 1, 3, 0, 1], [0, 1, 0, 0, 4, 0], [1, 1, 0, 0, 0, 2]] {
+        for w in [
+            [2u32, 0, 1, 3, 0, 1],
+            [0, 1, 0, 0, 4, 0],
+            [1, 1, 0, 0, 0, 2],
+        ] {
             let rep: Vec<&str> = items
                 .iter()
                 .zip(w)

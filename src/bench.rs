@@ -5,8 +5,12 @@
 //! `benches/textstat_peer.py` on the same items corplex reads (corplex runs
 //! readability, types and lengths); or spaCy `en_core_web_sm`, timed by the
 //! peers' own `reference.py --bench-only` (corplex runs every metric,
-//! tagging and parsing included). corplex is timed end to end (reading,
-//! tokenizing, metrics), best of `--repeat`.
+//! tagging and parsing included); or textstat's fourteen formulas of the
+//! `readability_all` group, timed by `benches/readability_all_peer.py` on
+//! the text it joins from the same items (corplex runs that group alone,
+//! and the table gives the largest difference of their values in the same
+//! run). corplex is timed end to end (reading, tokenizing, metrics), best
+//! of `--repeat`.
 //!
 //! With `--whole-process` (textstat only) both are timed as whole
 //! processes, the way a script or a cluster task starting them once per
@@ -40,8 +44,9 @@ pub struct BenchConfig {
     /// Timed runs per tool; the best is kept.
     pub repeat: usize,
     /// The peer: `textstat` (whole-text FK; corplex runs readability, types,
-    /// lengths) or `spacy` (en_core_web_sm via the peers' script; corplex
-    /// runs every metric: tagging, parsing, depth, entropy).
+    /// lengths), `spacy` (en_core_web_sm via the peers' script; corplex
+    /// runs every metric: tagging, parsing, depth, entropy) or
+    /// `readability_all` (textstat's fourteen formulas; corplex runs that group).
     pub peer: Peer,
     /// Write the results as JSON here.
     pub out: Option<PathBuf>,
@@ -271,6 +276,11 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     } else {
         args.specs.clone()
     };
+    if args.whole_process && args.peer != Peer::Textstat {
+        return Err(Error::Usage(
+            "--whole-process times textstat only (--peer textstat)".into(),
+        ));
+    }
     if args.peer == Peer::ReadabilityAll {
         return readability_all(args, &specs);
     }
@@ -283,11 +293,6 @@ pub fn run(args: &BenchConfig) -> Result<()> {
         groups,
         ..Default::default()
     };
-    if args.whole_process && args.peer != Peer::Textstat {
-        return Err(Error::Usage(
-            "--whole-process times textstat only (--peer textstat)".into(),
-        ));
-    }
     let mut rows = Vec::new();
     for s in &specs {
         let spec: CorpusSpec = s.parse()?;
@@ -323,7 +328,10 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             row.ratio = Some(row.corplex_words_per_s / secs.1);
         } else if let Some(py) = &args.python {
             let p = peer(py, &args.peers, s, args.repeat.max(1))?;
-            let secs = p["seconds"].as_f64().unwrap_or(f64::NAN);
+            let secs = p["seconds"]
+                .as_f64()
+                .filter(|s| *s > 0.0)
+                .ok_or_else(|| Error::Other("peer output has no `seconds`".into()))?;
             let pw = p["words"].as_f64().unwrap_or(f64::NAN);
             row.textstat_s = Some(secs);
             row.textstat_words_per_s = Some(pw / secs);
@@ -438,7 +446,10 @@ fn readability_all(args: &BenchConfig, specs: &[String]) -> Result<()> {
             }
             let p: serde_json::Value = serde_json::from_slice(&out.stdout)
                 .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))?;
-            let secs = p["seconds"].as_f64().unwrap_or(f64::NAN);
+            let secs = p["seconds"]
+                .as_f64()
+                .filter(|s| *s > 0.0)
+                .ok_or_else(|| Error::Other("peer output has no `seconds`".into()))?;
             row.words = p["words"].as_u64();
             row.textstat_s = Some(secs);
             row.ratio = Some(secs / best);

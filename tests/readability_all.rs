@@ -1,17 +1,21 @@
-//! Parity of the `readability_all` group with textstat 0.7.13 on every
-//! shared corpus: each `../shared/peers/results-diversity/NAME.json` is
-//! checked against `corplex analyze` on the same spec (the spec list of
-//! `run_diversity.sh`, which made those files). Formulas within ±0.01,
-//! `text_standard` and `difficult_words` exact, and the counts they are
-//! built from (words, sentences, syllables) exact.
+//! The `readability_all` group: parity with textstat 0.7.13 on every
+//! shared corpus, and its undefined values end to end.
+//!
+//! Each `../shared/peers/results-diversity/NAME.json` is checked against
+//! `corplex analyze` on the same corpus (the spec list of
+//! `run_diversity.sh`, which made those files): every formula within
+//! ±0.01, `text_standard` and `difficult_words` exact, and the counts they
+//! are built from (words, sentences, syllables) exact. `ptb_sample` is a
+//! folder of Penn Treebank `.mrg` files, which corplex has no reader for:
+//! the test extracts the items as the peers' `reference.py` does (the
+//! leaves of each tree without `-NONE-` traces, joined by spaces), writes
+//! them one per line and analyses that file. A missing file fails the test.
 
 mod common;
-use common::{analyze_json, shared};
+use common::{analyze_json, corplex, shared, write};
+use std::path::Path;
 
-/// The corpora corplex cannot read with the peers' spec: `ptb_sample` is
-/// a directory of PTB trees (`nlp/ptb_sample_nltk/combined`).
-const NOT_READABLE: &[&str] = &["ptb_sample"];
-
+/// The group's columns, as issue 19 names them.
 const COLUMNS: &[&str] = &[
     "flesch_reading_ease",
     "smog_index",
@@ -29,9 +33,13 @@ const COLUMNS: &[&str] = &[
     "rix",
 ];
 
+/// Peer results whose spec corplex cannot read: the items are extracted
+/// by [`ptb_items`] instead (the test checks corplex still refuses the
+/// spec, so a new reader moves the corpus to the plain path).
+const PTB: &[&str] = &["ptb_sample"];
+
 /// `NAME=SPEC` of `run_diversity.sh`, with `$S`/`$N` resolved.
-fn peer_specs() -> Vec<(String, String)> {
-    let sh = shared();
+fn peer_specs(sh: &Path) -> Vec<(String, String)> {
     let script = std::fs::read_to_string(sh.join("peers/run_diversity.sh")).unwrap();
     let (s, n) = (
         sh.join("corpora").display().to_string(),
@@ -58,29 +66,108 @@ fn peer_specs() -> Vec<(String, String)> {
             out.push((name.to_string(), rest.to_string()));
         }
     }
-    assert!(out.len() >= 10, "specs of run_diversity.sh not found");
+    assert!(out.len() >= 14, "specs of run_diversity.sh not found");
     out
 }
 
-fn close(name: &str, col: &str, ours: &serde_json::Value, peer: &serde_json::Value) {
-    let (a, b) = (ours.as_f64(), peer.as_f64());
-    let (Some(a), Some(b)) = (a, b) else {
-        panic!("{name}: {col} ours {ours} vs textstat {peer}");
-    };
-    let tol = match col {
-        "text_standard" | "difficult_words" => 0.0,
-        _ => 0.01,
-    };
-    assert!(
-        (a - b).abs() <= tol,
-        "{name}: {col} {a} vs textstat {b} (tolerance {tol})"
-    );
+/// The items of a folder of `.mrg` files as `reference.py`'s `parse_mrg`
+/// gives them: files in name order, one item per top-level bracket, the
+/// leaves outside `-NONE-` subtrees joined by single spaces, empty items
+/// dropped.
+fn ptb_items(dir: &Path) -> Vec<String> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_file())
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no .mrg files in {}", dir.display());
+    let mut items = Vec::new();
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap();
+        // tokens: brackets and atoms (nltk's `[^\s()]+`)
+        let mut toks = Vec::new();
+        let mut atom = String::new();
+        for c in text.chars() {
+            if c == '(' || c == ')' || c.is_whitespace() {
+                if !atom.is_empty() {
+                    toks.push(std::mem::take(&mut atom));
+                }
+                if !c.is_whitespace() {
+                    toks.push(c.to_string());
+                }
+            } else {
+                atom.push(c);
+            }
+        }
+        // labels of the open nodes; the atom after `(` is its label
+        let mut labels: Vec<String> = Vec::new();
+        let mut leaves: Vec<&str> = Vec::new();
+        let mut i = 0;
+        while i < toks.len() {
+            match toks[i].as_str() {
+                "(" => {
+                    let label = match toks.get(i + 1).map(String::as_str) {
+                        Some("(") | Some(")") | None => String::new(),
+                        Some(l) => {
+                            i += 1;
+                            l.to_string()
+                        }
+                    };
+                    labels.push(label);
+                }
+                ")" => {
+                    labels.pop().expect("balanced brackets");
+                    if labels.is_empty() {
+                        let item = leaves.join(" ");
+                        if !item.trim().is_empty() {
+                            items.push(item.trim().to_string());
+                        }
+                        leaves.clear();
+                    }
+                }
+                leaf => {
+                    if !labels.iter().any(|l| l == "-NONE-") {
+                        leaves.push(leaf);
+                    }
+                }
+            }
+            i += 1;
+        }
+        assert!(labels.is_empty(), "{}: unbalanced brackets", f.display());
+    }
+    items
+}
+
+/// Our value against textstat's: ±0.01, exact for the integer-valued
+/// `text_standard` and `difficult_words`; both undefined only with a
+/// reason (textstat raised, see the JSON's `errors`).
+fn close(name: &str, col: &str, o: &serde_json::Value, peer: &serde_json::Value) -> bool {
+    let (ours, theirs) = (&o[col], &peer[col]);
+    match (ours.as_f64(), theirs.as_f64()) {
+        (Some(a), Some(b)) => {
+            let tol = match col {
+                "text_standard" | "difficult_words" => 0.0,
+                _ => 0.01,
+            };
+            assert!(
+                (a - b).abs() <= tol,
+                "{name}: {col} {a} vs textstat {b} (tolerance {tol})"
+            );
+            true
+        }
+        (None, None) => {
+            assert!(o["undefined"][col].is_string(), "{name}: {col} no reason");
+            false
+        }
+        _ => panic!("{name}: {col} ours {ours} vs textstat {theirs}"),
+    }
 }
 
 #[test]
 fn every_formula_equals_textstat_on_every_shared_corpus() {
     let sh = shared();
-    let specs = peer_specs();
+    let specs = peer_specs(&sh);
     let dir = sh.join("peers/results-diversity");
     let mut names: Vec<String> = std::fs::read_dir(&dir)
         .unwrap()
@@ -88,14 +175,10 @@ fn every_formula_equals_textstat_on_every_shared_corpus() {
             let p = e.unwrap().path();
             (p.extension()? == "json").then(|| p.file_stem().unwrap().to_string_lossy().into())
         })
-        .filter(|n: &String| !NOT_READABLE.contains(&n.as_str()))
         .collect();
     names.sort();
-    if !cfg!(feature = "tables") {
-        // TSV corpora need the `tables` feature
-        names.retain(|n| !specs.iter().any(|(s, p)| s == n && p.contains(".tsv")));
-    }
-    assert!(names.len() >= 11, "peer results: {names:?}");
+    assert!(names.len() >= 14, "peer results: {names:?}");
+    let tmp = tempfile::tempdir().unwrap();
     let mut args = vec![
         "--metrics".to_string(),
         "readability,readability_all".into(),
@@ -105,11 +188,24 @@ fn every_formula_equals_textstat_on_every_shared_corpus() {
             .iter()
             .find(|(s, _)| s == n)
             .unwrap_or_else(|| panic!("{n}.json has no spec in run_diversity.sh"));
-        args.push(format!("{n}={spec}"));
+        if PTB.contains(&n.as_str()) {
+            let r = corplex(&["analyze", "-q", &format!("{n}={spec}")]);
+            assert_eq!(
+                r.status.code(),
+                Some(2),
+                "{n} is readable now: analyse its spec directly"
+            );
+            let items = ptb_items(Path::new(spec));
+            let f = write(tmp.path(), &format!("{n}.txt"), items.join("\n").as_bytes());
+            args.push(format!("{n}={}", f.display()));
+        } else {
+            args.push(format!("{n}={spec}"));
+        }
     }
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let ours = analyze_json(&args);
     assert_eq!(ours.len(), names.len());
+    let mut checked = 0;
     for (name, o) in names.iter().zip(&ours) {
         assert_eq!(o["corpus"], name.as_str());
         let peer: serde_json::Value = serde_json::from_str(
@@ -118,7 +214,8 @@ fn every_formula_equals_textstat_on_every_shared_corpus() {
         .unwrap();
         assert_eq!(o["items"], peer["items"], "{name}: items");
         let ts = &peer["readability"];
-        assert_eq!(ts["version"], "0.7.13");
+        assert_eq!(ts["version"], "0.7.13", "{name}");
+        assert_eq!(ts["lang"], "en_US", "{name}");
         for (ours_key, peer_key) in [
             ("words", "lexicon_count"),
             ("sentences", "sentence_count"),
@@ -126,23 +223,32 @@ fn every_formula_equals_textstat_on_every_shared_corpus() {
         ] {
             assert_eq!(o[ours_key], ts["counts"][peer_key], "{name}: {ours_key}");
         }
+        // kincaid is the group's Flesch–Kincaid, on the same counts
+        let (k, pk) = (
+            o["kincaid"].as_f64().unwrap(),
+            ts["values"]["flesch_kincaid_grade"].as_f64().unwrap(),
+        );
+        assert!((k - pk).abs() <= 1e-9, "{name}: kincaid {k} vs {pk}");
         for col in COLUMNS {
-            close(name, col, &o[*col], &ts["values"][*col]);
+            checked += close(name, col, o, &ts["values"]) as usize;
         }
-        assert!(o.get("undefined").is_none(), "{name}: {}", o["undefined"]);
+        assert!(o["text_standard"].is_f64(), "{name}: text_standard float");
+        assert!(o["difficult_words"].is_u64(), "{name}: difficult_words int");
     }
+    // every shared corpus has every value
+    assert_eq!(checked, names.len() * COLUMNS.len());
 }
 
 #[test]
-fn columns_in_csv_and_json_in_order() {
+fn columns_follow_the_fixed_ones_in_csv_and_json() {
     let sh = shared();
     let rt1 = sh.join("corpora/rt1/fractal20220817_instructions_multinet.txt");
     let out = tempfile::tempdir().unwrap();
-    let res = common::corplex(&[
+    let res = corplex(&[
         "analyze",
         "-q",
         "--metrics",
-        "readability_all",
+        "readability,readability_all",
         "--out",
         out.path().to_str().unwrap(),
         &format!("rt1={}", rt1.display()),
@@ -156,8 +262,99 @@ fn columns_in_csv_and_json_in_order() {
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let tail = &header[header.len() - COLUMNS.len()..];
     assert_eq!(tail, COLUMNS);
+    assert_eq!(
+        header[..6],
+        [
+            "corpus",
+            "items",
+            "sentences",
+            "words",
+            "syllables",
+            "kincaid"
+        ]
+    );
     let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
     assert!(row[row.len() - COLUMNS.len()..]
         .iter()
         .all(|v| !v.is_empty()));
+    // metrics.json: the same columns, in the same order, after the fixed ones
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("metrics.json")).unwrap())
+            .unwrap();
+    let c = &json["corpora"][0];
+    let keys: Vec<&str> = c.as_object().unwrap().keys().map(String::as_str).collect();
+    let at = keys.iter().position(|k| *k == COLUMNS[0]).unwrap();
+    assert_eq!(&keys[at..at + COLUMNS.len()], COLUMNS);
+    assert!(at > keys.iter().position(|k| *k == "kincaid").unwrap());
+    assert_eq!(c["text_standard"], serde_json::json!(3.0));
+}
+
+#[test]
+fn undefined_values_are_null_with_reasons_and_empty_csv_cells() {
+    let d = tempfile::tempdir().unwrap();
+    // punctuation only: no words, so every formula is undefined; textstat's
+    // difficult_words (0) and reading_time (14.69 ms per non-space
+    // character of "-- ...\n!!!": 8) are defined
+    let f = write(d.path(), "punct.txt", b"-- ...\n!!!\n");
+    // one item: shard 2 of 2 holds none, an empty corpus
+    let g = write(d.path(), "one.txt", b"Pick up the red block.\n");
+    let o = &analyze_json(&[
+        "--metrics",
+        "readability_all",
+        &format!("punct={}", f.display()),
+    ])[0];
+    assert_eq!(o["difficult_words"], serde_json::json!(0));
+    let rt = o["reading_time"].as_f64().unwrap();
+    assert!((rt - 14.69 * 8.0 / 1000.0).abs() < 1e-12, "{rt}");
+    for col in COLUMNS {
+        if !matches!(*col, "difficult_words" | "reading_time") {
+            assert!(o[*col].is_null(), "{col}: {}", o[*col]);
+            assert_eq!(o["undefined"][*col], "no words", "{col}");
+        }
+    }
+    let e = &analyze_json(&[
+        "--metrics",
+        "readability_all",
+        "--shard",
+        "1/2",
+        &format!("one={}", g.display()),
+    ])[0];
+    assert_eq!(e["items"], serde_json::json!(0));
+    for col in COLUMNS {
+        assert!(e[*col].is_null(), "{col}");
+        assert_eq!(e["undefined"][*col], "empty corpus", "{col}");
+    }
+    // CSV: empty cells, never NaN
+    let out = d.path().join("out");
+    let r = corplex(&[
+        "analyze",
+        "-q",
+        "--metrics",
+        "readability_all",
+        "--out",
+        out.to_str().unwrap(),
+        &format!("punct={}", f.display()),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let cell = |c: &str| row[header.iter().position(|h| *h == c).unwrap()];
+    assert_eq!(cell("lix"), "");
+    assert_eq!(cell("text_standard"), "");
+    assert_eq!(cell("difficult_words"), "0");
+    assert!(!csv.contains("NaN") && !csv.contains("inf"));
+    let json = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+    assert!(json.contains("\"smog_index\": null"), "{json}");
+    assert!(json.contains("\"smog_index\": \"no words\""), "{json}");
+}
+
+#[test]
+fn same_values_whatever_the_thread_count() {
+    let sh = shared();
+    let spec = format!("lima_all={}#*", sh.join("corpora/lima/lima.json").display());
+    let one = analyze_json(&["--metrics", "readability_all", "--threads", "1", &spec]);
+    let two = analyze_json(&["--metrics", "readability_all", "--threads", "2", &spec]);
+    assert_eq!(one, two);
 }

@@ -49,13 +49,16 @@ impl Patterns {
     /// Parse a `hyph_*.dic` text (its first line names the encoding; the
     /// text here is UTF-8 already).
     pub fn parse(dic: &str) -> Patterns {
-        let mut map = FxHashMap::default();
+        // sized for every line (one pattern a line): no rehashing
+        let lines = dic.bytes().filter(|&b| b == b'\n').count() + 1;
+        let mut map = FxHashMap::with_capacity_and_hasher(lines, Default::default());
+        let mut maxlen = 0;
         for line in dic.split('\n').skip(1) {
             let line = line.trim();
             if line.is_empty() || IGNORED.iter().any(|p| line.starts_with(p)) {
                 continue;
             }
-            let (letters, values) = parse_line(line);
+            let (letters, mut values) = parse_line(line);
             let Some(start) = values.iter().position(|&v| v != 0) else {
                 continue;
             };
@@ -64,9 +67,11 @@ impl Patterns {
                 .rposition(|&v| v != 0)
                 .expect("a non-zero value")
                 + 1;
-            map.insert(letters, (start, values[start..end].to_vec()));
+            values.truncate(end);
+            values.drain(..start);
+            maxlen = maxlen.max(letters.chars().count());
+            map.insert(letters, (start, values));
         }
-        let maxlen = map.keys().map(|k| k.chars().count()).max().unwrap_or(0);
         Patterns { map, maxlen }
     }
 
@@ -115,8 +120,8 @@ impl Patterns {
 /// the letters, and one value per match (the empty match at the end
 /// included), a missing digit being 0.
 fn parse_line(line: &str) -> (String, Vec<u8>) {
-    let mut letters = String::new();
-    let mut values = Vec::new();
+    let mut letters = String::with_capacity(line.len());
+    let mut values = Vec::with_capacity(line.len() + 1);
     let mut chars = line.chars().peekable();
     loop {
         let mut value = 0u8;

@@ -237,8 +237,16 @@ fn report_has_the_lexical_diversity_table_at_a_common_size() {
     let data = d.path().join("data");
     std::fs::create_dir_all(&data).unwrap();
     // 9 tokens, 7 types; and 12 tokens
-    write(&data, "a.txt", b"Pick up the red block.\nPut the block down\n");
-    write(&data, "b.txt", b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n");
+    write(
+        &data,
+        "a.txt",
+        b"Pick up the red block.\nPut the block down\n",
+    );
+    write(
+        &data,
+        "b.txt",
+        b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n",
+    );
     let reg = write(
         d.path(),
         "registry.toml",
@@ -275,7 +283,10 @@ citation = "test"
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
-    assert!(md.contains("## Lexical diversity") && md.contains("N = 9 tokens"), "{md}");
+    assert!(
+        md.contains("## Lexical diversity") && md.contains("N = 9 tokens"),
+        "{md}"
+    );
     // at N = the smallest corpus's tokens, that corpus keeps all its types
     assert!(md.contains("| A | 7.0 | "), "{md}");
     let csv = std::fs::read_to_string(out.join("lexical_diversity.csv")).unwrap();
@@ -294,7 +305,11 @@ citation = "test"
 fn compare_gives_lexdiv_values_and_intervals_where_resampling_is_meaningful() {
     let sh = shared();
     let d = tempfile::tempdir().unwrap();
-    let new = write(d.path(), "new.txt", b"pick up the red block\nplace the red block in the green bowl\n");
+    let new = write(
+        d.path(),
+        "new.txt",
+        b"pick up the red block\nplace the red block in the green bowl\n",
+    );
     let out_dir = d.path().join("cmp");
     let r = corplex(&[
         "compare",
@@ -318,8 +333,16 @@ fn compare_gives_lexdiv_values_and_intervals_where_resampling_is_meaningful() {
         &std::fs::read_to_string(sh.join("peers/results-diversity/lima_all.json")).unwrap(),
     )
     .unwrap();
-    for (col, key) in [("mtld", "mtld"), ("hdd", "hdd"), ("ttr", "ttr"), ("herdan", "Herdan")] {
-        let (a, b) = (lima[col][0].as_f64().unwrap(), peer["lexdiv"]["values"][key].as_f64().unwrap());
+    for (col, key) in [
+        ("mtld", "mtld"),
+        ("hdd", "hdd"),
+        ("ttr", "ttr"),
+        ("herdan", "Herdan"),
+    ] {
+        let (a, b) = (
+            lima[col][0].as_f64().unwrap(),
+            peer["lexdiv"]["values"][key].as_f64().unwrap(),
+        );
         assert!((a - b).abs() <= 1e-6 * b, "{col}: {a} vs {b}");
     }
     // hdd on LIMA's long items: an interval around the value; ratios of
@@ -335,5 +358,8 @@ fn compare_gives_lexdiv_values_and_intervals_where_resampling_is_meaningful() {
     assert!(v["types_at_n_tokens"].as_u64().unwrap() <= 13);
     let csv = std::fs::read_to_string(out_dir.join("compare.csv")).unwrap();
     assert!(csv.lines().any(|l| l.starts_with("lima,raw,hdd,")), "{csv}");
-    assert_eq!(csv.lines().filter(|l| l.contains(",types_at_n,")).count(), 2);
+    assert_eq!(
+        csv.lines().filter(|l| l.contains(",types_at_n,")).count(),
+        2
+    );
 }

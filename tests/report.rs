@@ -310,7 +310,9 @@ fn compare_metrics(dir: &std::path::Path, id: &str) -> Vec<Estimate> {
         }
         out.push((m.clone(), v, ci));
     }
-    assert_eq!(out.len(), 8);
+    // the study's eight, then the lexdiv columns (its types_at_n is the
+    // one among the eight)
+    assert_eq!(out.len(), 8 + corplex::metrics::lexdiv::COLUMNS.len() - 1);
     out
 }
 
@@ -498,14 +500,18 @@ citation = "test"
     for (id, direct) in [
         (
             new_name,
-            analyze_json(&["--skip-bad", spec.as_str()]).remove(0),
+            analyze_json(&["--skip-bad", "--metrics", "all,lexdiv", spec.as_str()]).remove(0),
         ),
         (
             "rt1",
-            analyze_json(&[corpora
-                .join("rt1/fractal20220817_instructions_multinet.txt")
-                .to_str()
-                .unwrap()])
+            analyze_json(&[
+                "--metrics",
+                "all,lexdiv",
+                corpora
+                    .join("rt1/fractal20220817_instructions_multinet.txt")
+                    .to_str()
+                    .unwrap(),
+            ])
             .remove(0),
         ),
     ] {

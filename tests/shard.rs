@@ -511,6 +511,18 @@ fn bad_shards_and_profiles_are_one_line_errors_naming_the_file() {
         "--profile-out",
         s(&p("types.json")),
     ]);
+    // the appended groups do not merge: refused, with the reason
+    let e = fails(&[
+        "analyze",
+        "-q",
+        &sp,
+        "--metrics",
+        "lexdiv",
+        "--profile-out",
+        s(&p("lexdiv.json")),
+    ]);
+    assert!(e.contains("do not merge across shards"), "{e}");
+    assert!(!p("lexdiv.json").exists());
     // --shard: junk, N = 0, I >= N
     for bad in ["x", "1", "0/0", "3/3", "-1/3", "1/2/3"] {
         let flag = format!("--shard={bad}");

@@ -86,6 +86,14 @@ fn profile_from(
     settings: &Settings,
     shard: Option<Shard>,
 ) -> Result<Profile> {
+    let g = &settings.groups;
+    if g.readability_all || g.lexdiv || g.diversity {
+        return Err(Error::Usage(
+            "the appended groups (readability_all, lexdiv, diversity) do not merge across shards: \
+             profile the study's groups (--metrics all), or analyse the whole corpus in one run"
+                .into(),
+        ));
+    }
     if settings.groups.types && !settings.vocabulary {
         return Err(Error::Usage(
             "a profile needs the vocabulary: analyse with `Settings::vocabulary` on".into(),

@@ -597,7 +597,7 @@ mod tests {
     #[test]
     fn easy_list_is_textstats() {
         let e = easy_words();
-        assert_eq!(e.len(), 2940);
+        assert_eq!(e.len(), 2941);
         assert!(e.contains("because") && e.contains("you've"));
         assert!(!e.contains("extraordinary"));
     }

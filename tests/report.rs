@@ -504,13 +504,19 @@ citation = "test"
     for (id, direct) in [
         (
             new_name,
-            analyze_json(&["--skip-bad", "--metrics", "all,lexdiv", spec.as_str()]).remove(0),
+            analyze_json(&[
+                "--skip-bad",
+                "--metrics",
+                "all,lexdiv,diversity",
+                spec.as_str(),
+            ])
+            .remove(0),
         ),
         (
             "rt1",
             analyze_json(&[
                 "--metrics",
-                "all,lexdiv",
+                "all,lexdiv,diversity",
                 corpora
                     .join("rt1/fractal20220817_instructions_multinet.txt")
                     .to_str()

@@ -129,11 +129,14 @@ fn add_doc_item(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) -> Result<It
 
 /// Analyse documents already in memory (library use): tokenize, tag and
 /// parse when the context has a pipeline, and accumulate (items keep their
-/// order for the order-dependent measures).
-pub fn accumulate<I>(texts: I, cx: &Context) -> Result<Accumulator>
+/// order for the order-dependent measures). The texts are taken as they
+/// are (readers trim them and drop empty ones first, see
+/// [`corpus::clean`]); owned `String`s or borrowed `&str`s.
+pub fn accumulate<I, S>(texts: I, cx: &Context) -> Result<Accumulator>
 where
-    I: IntoParallelIterator<Item = String>,
+    I: IntoParallelIterator<Item = S>,
     I::Iter: IndexedParallelIterator,
+    S: AsRef<str> + Send,
 {
     texts
         .into_par_iter()
@@ -142,7 +145,7 @@ where
             || (Accumulator::default(), Doc::default()),
             |(mut acc, mut doc), (i, text)| {
                 // one Doc per worker split, its buffers reused item after item
-                doc.reset(text);
+                doc.reset_from(text.as_ref());
                 acc.key = i as u64;
                 add_doc(&mut acc, &mut doc, cx)?;
                 Ok((acc, doc))

@@ -11,10 +11,11 @@
 use std::path::PathBuf;
 
 use indicatif::ProgressBar;
+use rayon::prelude::*;
 
 use crate::analyze::shard::{analyze_shard, Shard};
 use crate::analyze::{accumulate, CorpusResult, Settings};
-use crate::corpus::{CorpusSpec, ReadOptions};
+use crate::corpus::{clean, CorpusSpec, ReadOptions};
 use crate::error::{Error, Location, Result};
 use crate::metrics::entropy::{Base, Norm};
 use crate::metrics::Accumulator;
@@ -100,7 +101,7 @@ fn profile_from(
 }
 
 /// Profile texts held in memory (library and Python use), or one shard of
-/// them, as a reader would: each text is trimmed, an empty one is no item
+/// them, as a reader would: each text is trimmed ([`clean`]), an empty one is no item
 /// and takes no position, and item `k` is in shard `k % N`. So the texts
 /// of a file's items give that file's metrics. The profile's id and label
 /// are `id`, its spec is empty and its reader is [`TEXTS_READER`]. A
@@ -113,7 +114,7 @@ pub fn profile_texts<I, S>(
 ) -> Result<Profile>
 where
     I: IntoIterator<Item = S>,
-    S: AsRef<str>,
+    S: AsRef<str> + Send + Sync,
 {
     let settings = Settings {
         vocabulary: true,
@@ -121,22 +122,36 @@ where
     };
     let cx = settings.context()?;
     let mut position = 0u64;
+    // the shard's texts, kept as given (not copied) and trimmed when read
     let mut mine = Vec::new();
     for t in texts {
-        let t = t.as_ref().trim();
-        if t.is_empty() {
+        if clean(t.as_ref()).is_none() {
             continue;
         }
         if shard.is_none_or(|s| s.takes(position)) {
-            mine.push(t.to_string());
+            mine.push(t);
         }
         position += 1;
     }
     if position == 0 {
         return Err(Error::Usage(format!("{id}: no items: every text is empty")));
     }
-    let acc = accumulate(mine, &cx)?;
-    profile_from(&acc, id, "", TEXTS_READER.into(), &settings, shard)
+    let texts = mine.par_iter().map(|t| clean(t.as_ref()).unwrap_or_default());
+    let acc = accumulate(texts, &cx)?;
+    profile_accumulated(&acc, id, &settings, shard)
+}
+
+/// The profile of texts in memory already accumulated (one shard of them
+/// with `Some`) with `settings`, which must keep the vocabulary when types
+/// are measured: what [`profile_texts`] makes of its accumulator. The id
+/// and label are `id`, the spec is empty, the reader is [`TEXTS_READER`].
+pub fn profile_accumulated(
+    acc: &Accumulator,
+    id: &str,
+    settings: &Settings,
+    shard: Option<Shard>,
+) -> Result<Profile> {
+    profile_from(acc, id, "", TEXTS_READER.into(), settings, shard)
 }
 
 /// What `analyze` reports for the corpus of a profile: its metrics

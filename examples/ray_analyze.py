@@ -83,9 +83,13 @@ def main(argv: list[str] | None = None) -> int:
 
     ray.init(num_cpus=args.num_cpus, include_dashboard=False, log_to_driver=False)
     try:
-        blocks = max(workers * 4, 1)
-        ds = ray.data.from_arrow(pa.table({"text": pa.array(texts, pa.large_string())}))
-        ds = ds.repartition(blocks)
+        # blocks of the items, in the object store (no repartition task: on
+        # a small local cluster every CPU goes to the actors)
+        table = pa.table({"text": pa.array(texts, pa.large_string())})
+        per = max(1, -(-len(texts) // (workers * 4)))
+        ds = ray.data.from_arrow(
+            [table.slice(i, per) for i in range(0, len(texts), per)] or [table]
+        )
         t0 = time.perf_counter()
         out = ds.map_batches(
             ProfileBatches,

@@ -228,7 +228,7 @@ def test_parts_of_different_corpora_do_not_merge():
 
 def test_bad_records_raise_the_cli_message(cli, tmp_path):
     bad = tmp_path / "bad.jsonl"
-    bad.write_text('{"text": "fine"}\n{"text": 3}\n')
+    bad.write_text('{"text": "fine"}\n{"text": "broken\n{"text": "ok"}\n')
     spec = f"{bad}#text"
     want = cli.error("analyze", spec, "-q")
     assert str(bad) in want and ":2" in want
@@ -247,7 +247,6 @@ def test_usage_errors_raise_the_cli_message(cli, tmp_path):
     f.write_text("One line.\n")
     for flags, kw in [
         (["--metrics", "nonsense"], {"metrics": "nonsense"}),
-        (["--tree-style", "deep"], {"tree_style": "deep"}),
         (["--shard", "4/4"], {"shard": "4/4"}),
     ]:
         r = cli.run("analyze", str(f), "-q", *flags)
@@ -255,6 +254,9 @@ def test_usage_errors_raise_the_cli_message(cli, tmp_path):
         with pytest.raises(ValueError) as e:
             corplex.analyze_file(str(f), **kw)
         assert str(e.value) in r.stderr, (str(e.value), r.stderr)
+    # clap checks the CLI's choices itself; the library names the choices
+    with pytest.raises(ValueError, match=r"^unknown tree style `deep` \(known: ud, spacy\)$"):
+        corplex.analyze_file(str(f), tree_style="deep")
     missing = tmp_path / "none.txt"
     with pytest.raises(ValueError) as e:
         corplex.analyze_file(str(missing))

@@ -19,8 +19,9 @@ On a real cluster, replace ``ray.init(num_cpus=N)`` with ``ray.init()``
 (``ray.data.read_parquet``, ``read_json``) of a text column: the actors and
 the merge are the same.
 
-It prints one JSON line: the workers, the wall time of the Ray stage, the
-words, and each worker's peak resident memory (ru_maxrss).
+It prints one JSON line: the workers, the batches, the wall time of the Ray
+stage (actor start-up included), the words, and per worker its peak resident
+memory (ru_maxrss) and the seconds it spent profiling batches.
 """
 
 from __future__ import annotations
@@ -51,14 +52,21 @@ class ProfileBatches:
         corplex.analyze(["Warm up."], metrics=metrics, threads=threads)
 
     def __call__(self, batch: pa.Table) -> dict:
+        t0 = time.perf_counter()
         p = corplex.profile(
             batch.column("text"),
             metrics=self.metrics,
             name=self.name,
             threads=self.threads,
         )
+        busy = time.perf_counter() - t0
         rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        return {"profile": [p.to_json()], "pid": [os.getpid()], "rss_kb": [rss_kb]}
+        return {
+            "profile": [p.to_json()],
+            "pid": [os.getpid()],
+            "rss_kb": [rss_kb],
+            "busy_s": [busy],
+        }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -111,8 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     merged = sum(corplex.Profile.from_json(r["profile"]) for r in rows)
     corplex.write_metrics(args.out, [merged])
     peak: dict[int, int] = {}
+    busy: dict[int, float] = {}
     for r in rows:
         peak[r["pid"]] = max(peak.get(r["pid"], 0), r["rss_kb"])
+        busy[r["pid"]] = busy.get(r["pid"], 0.0) + r["busy_s"]
     words = merged.metrics().get("words")
     print(
         json.dumps(
@@ -123,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                 "words": words,
                 "seconds": round(seconds, 3),
                 "peak_rss_mb_per_worker": sorted(round(v / 1024, 1) for v in peak.values()),
+                "busy_s_per_worker": sorted(round(v, 3) for v in busy.values()),
             }
         )
     )

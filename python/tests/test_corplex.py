@@ -315,3 +315,27 @@ def test_forked_worker(lima_test):
     ctx = multiprocessing.get_context("fork")
     with ctx.Pool(2) as p:
         assert p.map(_child_analyze, [texts, texts[:10]]) == [want, corplex.analyze(texts[:10])]
+
+
+# ------------------------------------------------------------ README
+
+
+def test_readme_notebook_example(lima_test, data, tmp_path, monkeypatch):
+    import re
+
+    import pyarrow.parquet as pq
+
+    from conftest import REPO
+
+    readme = (REPO / "README.md").read_text()
+    block = re.search(r"## Python\n.*?```python\n(.*?)```", readme, re.S).group(1)
+    assert len(block.strip().splitlines()) <= 10
+    texts = corplex.read_texts(lima_test)
+    pq.write_table(pa.table({"text": texts}), tmp_path / "train.parquet")
+    monkeypatch.chdir(tmp_path)
+    code = block.replace("../shared/corpora", str(data))
+    env: dict = {}
+    exec(compile(code, "README.md", "exec"), env)
+    assert env["m"] == corplex.analyze(texts, name="train")
+    assert "mtld" in env["ext"] or len(env["ext"]) > len(env["m"])
+    assert corplex.Profile.from_json((tmp_path / "train.json").read_text()) == env["p"]

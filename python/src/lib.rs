@@ -190,7 +190,10 @@ impl<'py> FromPyObject<'_, 'py> for ArrowChunk<'py> {
             .map(|b| {
                 b.as_ref()
                     .map(|b| -> PyResult<(usize, usize)> {
-                        Ok((b.getattr("address")?.extract()?, b.getattr("size")?.extract()?))
+                        Ok((
+                            b.getattr("address")?.extract()?,
+                            b.getattr("size")?.extract()?,
+                        ))
                     })
                     .transpose()
             })
@@ -251,7 +254,9 @@ impl ArrowChunk<'_> {
                     usize::try_from(v).map_err(|_| bad("negative offset"))
                 };
                 let (s, e) = (at(j)?, at(j + 1)?);
-                self.bytes(2).get(s..e).ok_or_else(|| bad("offsets past the data"))
+                self.bytes(2)
+                    .get(s..e)
+                    .ok_or_else(|| bad("offsets past the data"))
             }
             "string_view" => {
                 let views = self.bytes(1);
@@ -355,7 +360,10 @@ fn no_items(name: &str) -> Error {
 }
 
 fn parse_shard(shard: Option<&str>) -> PyResult<Option<Shard>> {
-    shard.map(|s| s.parse::<Shard>()).transpose().map_err(py_err)
+    shard
+        .map(|s| s.parse::<Shard>())
+        .transpose()
+        .map_err(py_err)
 }
 
 fn spec_of(spec: &str) -> PyResult<CorpusSpec> {
@@ -437,7 +445,12 @@ fn analyze_file(py: Python<'_>, spec: &str, opts: Opts, shard: Option<&str>) -> 
 /// `corplex analyze SPEC [--shard I/N] --profile-out FILE`: the profile.
 #[pyfunction]
 #[pyo3(signature = (spec, opts, shard=None))]
-fn profile_file(py: Python<'_>, spec: &str, opts: Opts, shard: Option<&str>) -> PyResult<PyProfile> {
+fn profile_file(
+    py: Python<'_>,
+    spec: &str,
+    opts: Opts,
+    shard: Option<&str>,
+) -> PyResult<PyProfile> {
     let spec = spec_of(spec)?;
     let settings = opts.settings().map_err(py_err)?;
     let read = opts.read_options().map_err(py_err)?;

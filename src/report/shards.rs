@@ -136,7 +136,9 @@ where
     if position == 0 {
         return Err(Error::Usage(format!("{id}: no items: every text is empty")));
     }
-    let texts = mine.par_iter().map(|t| clean(t.as_ref()).unwrap_or_default());
+    let texts = mine
+        .par_iter()
+        .map(|t| clean(t.as_ref()).unwrap_or_default());
     let acc = accumulate(texts, &cx)?;
     profile_accumulated(&acc, id, &settings, shard)
 }

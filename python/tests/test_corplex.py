@@ -81,6 +81,30 @@ def test_calls_from_many_python_threads(lima_test):
     assert got == [want] * 4
 
 
+def test_the_gil_is_released_while_corplex_works(lima_test):
+    # while a thread is inside corplex.analyze, this thread runs Python
+    # code: it could not if the call held the GIL throughout
+    # (with the GIL held, this thread would only run in the microseconds
+    # between `started` and the call, or after `done`)
+    texts = corplex.read_texts(lima_test) * 3
+    started = threading.Event()
+    done = []
+
+    def work():
+        started.set()
+        corplex.analyze(texts, threads=1)
+        done.append(True)
+
+    t = threading.Thread(target=work)
+    t.start()
+    started.wait()
+    spins = 0
+    while not done:
+        spins += 1
+    t.join()
+    assert spins > 1000, spins
+
+
 # ------------------------------------------------------------ inputs
 
 

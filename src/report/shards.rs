@@ -140,20 +140,7 @@ where
         .par_iter()
         .map(|t| clean(t.as_ref()).unwrap_or_default());
     let acc = accumulate(texts, &cx)?;
-    profile_accumulated(&acc, id, &settings, shard)
-}
-
-/// The profile of texts in memory already accumulated (one shard of them
-/// with `Some`) with `settings`, which must keep the vocabulary when types
-/// are measured: what [`profile_texts`] makes of its accumulator. The id
-/// and label are `id`, the spec is empty, the reader is [`TEXTS_READER`].
-pub fn profile_accumulated(
-    acc: &Accumulator,
-    id: &str,
-    settings: &Settings,
-    shard: Option<Shard>,
-) -> Result<Profile> {
-    profile_from(acc, id, "", TEXTS_READER.into(), settings, shard)
+    profile_from(&acc, id, "", TEXTS_READER.into(), &settings, shard)
 }
 
 /// What `analyze` reports for the corpus of a profile: its metrics

@@ -342,3 +342,146 @@ fn eval_writes_its_predictions_as_conllu() {
     assert!((pct(ua) - scores["uas"].as_f64().unwrap()).abs() < 1e-9);
     assert!((pct(up) - scores["upos"].as_f64().unwrap()).abs() < 1e-9);
 }
+
+/// The XPOS derivation for treebanks without XPOS, learned on EWT train
+/// and checked on EWT dev with its XPOS hidden: most words get a tag, and
+/// nearly all of those are EWT's own.
+#[test]
+fn xpos_derivation_agrees_with_ewt_dev() {
+    use corplex::syntax::{conllu, xpos::XposMap};
+    let sh = shared();
+    let train = conllu::read_file(&sh.join("nlp/ud_english_ewt/en_ewt-ud-train.conllu")).unwrap();
+    let gold = conllu::read_file(&sh.join("nlp/ud_english_ewt/en_ewt-ud-dev.conllu")).unwrap();
+    let map = XposMap::learn(&train);
+    let mut dev = gold.clone();
+    for w in dev.iter_mut().flat_map(|s| s.words.iter_mut()) {
+        w.xpos = "_".into();
+    }
+    let derived = map.apply(&mut dev);
+    let words: Vec<(&str, &str)> = gold
+        .iter()
+        .zip(&dev)
+        .flat_map(|(g, d)| g.words.iter().zip(&d.words))
+        .map(|(g, d)| (g.xpos.as_str(), d.xpos.as_str()))
+        .collect();
+    let agree = words.iter().filter(|(g, d)| g == d).count();
+    let coverage = derived as f64 / words.len() as f64;
+    let accuracy = agree as f64 / derived as f64;
+    eprintln!(
+        "derived {derived} of {} words ({coverage:.4}), {accuracy:.4} agree",
+        words.len()
+    );
+    assert!(coverage >= 0.93, "coverage {coverage}");
+    assert!(accuracy >= 0.99, "accuracy {accuracy}");
+}
+
+/// `syntax eval --command-form` scores the hand-transformed sentences:
+/// forms lowercased, the final period and quote (heading nothing) gone,
+/// the comma inside and a final `)` that heads a word kept.
+#[test]
+fn eval_command_form_scores_the_transformed_sentences() {
+    let d = tempfile::tempdir().unwrap();
+    let f = d.path().join("gold.conllu");
+    std::fs::write(
+        &f,
+        "# text = Put the Cup down, please.\"\n\
+1\tPut\tput\tVERB\tVB\tMood=Imp|VerbForm=Fin\t0\troot\t_\t_\n\
+2\tthe\tthe\tDET\tDT\tDefinite=Def|PronType=Art\t3\tdet\t_\t_\n\
+3\tCup\tcup\tNOUN\tNN\tNumber=Sing\t1\tobj\t_\t_\n\
+4\tdown\tdown\tADP\tRP\t_\t1\tcompound:prt\t_\t_\n\
+5\t,\t,\tPUNCT\t,\t_\t6\tpunct\t_\t_\n\
+6\tplease\tplease\tINTJ\tUH\t_\t1\tdiscourse\t_\tSpaceAfter=No\n\
+7\t.\t.\tPUNCT\t.\t_\t1\tpunct\t_\tSpaceAfter=No\n\
+8\t\"\t\"\tPUNCT\t''\t_\t1\tpunct\t_\t_\n\n\
+1\tGo\tgo\tVERB\tVB\t_\t0\troot\t_\t_\n\
+2\tx\tx\tX\tFW\t_\t3\tdep\t_\t_\n\
+3\t)\t)\tPUNCT\t-RRB-\t_\t1\tpunct\t_\t_\n\n",
+    )
+    .unwrap();
+    let out_f = d.path().join("pred.conllu");
+    let run = |extra: &[&str]| {
+        let mut args = vec!["syntax", "eval", "--json", "--conllu", f.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let out = corplex(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    assert_eq!(run(&[])["tokens"], 11);
+    let v = run(&["--command-form", "--out", out_f.to_str().unwrap()]);
+    assert_eq!(v["tokens"], 9);
+    let pred = corplex::syntax::conllu::read_file(&out_f).unwrap();
+    let forms: Vec<Vec<&str>> = pred
+        .iter()
+        .map(|s| s.words.iter().map(|w| w.form.as_str()).collect())
+        .collect();
+    assert_eq!(
+        forms,
+        [
+            vec!["put", "the", "cup", "down", ",", "please"],
+            vec!["go", "x", ")"]
+        ]
+    );
+    assert_eq!(pred[0].text(), Some("put the cup down, please"));
+}
+
+/// `syntax train` takes several `--train` and `--dev` files (repeated or
+/// comma lists), derives XPOS for a file without any, and adds the
+/// command-form copies; the model has no `_` tag.
+#[test]
+fn train_reads_several_files_derives_xpos_and_adds_copies() {
+    let sh = shared();
+    let ewt = sh.join("nlp/ud_english_ewt/en_ewt-ud-dev.conllu");
+    let atis = sh.join("nlp/ud_english_atis/en_atis-ud-dev.conllu");
+    let d = tempfile::tempdir().unwrap();
+    let model = d.path().join("tagger.bin");
+    let (e, a, m) = (
+        ewt.to_str().unwrap(),
+        atis.to_str().unwrap(),
+        model.to_str().unwrap(),
+    );
+    let ab = format!("{e},{a}");
+    let r = corplex(&[
+        "syntax",
+        "train",
+        "tagger",
+        "--train",
+        e,
+        "--train",
+        a,
+        "--dev",
+        &ab,
+        "--epochs",
+        "1",
+        "--command-form-copies",
+        "--out",
+        m,
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    // EWT dev 2,001 + Atis dev 572 sentences; every EWT dev sentence but
+    // the lowercase unpunctuated ones gets a copy, Atis ones only where
+    // they have capitals
+    assert!(
+        err.contains("en_atis-ud-dev.conllu has no XPOS: derived for"),
+        "{err}"
+    );
+    let copies: usize = err
+        .split("corplex: ")
+        .find_map(|l| l.strip_suffix(" command-form copies\n"))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!((1500..=2001).contains(&copies), "{copies}");
+    assert!(
+        err.contains(&format!("{} training and 2573 dev", 2573 + copies)),
+        "{err}"
+    );
+    let t: corplex::syntax::Tagger = corplex::syntax::load(&model).unwrap();
+    assert!(t.classes.iter().all(|(x, _)| x != "_" && !x.is_empty()));
+    // no --train at all is a usage error
+    let r = corplex(&["syntax", "train", "tagger", "--dev", e, "--out", m]);
+    assert_eq!(r.status.code(), Some(2));
+}

@@ -66,12 +66,24 @@ pub struct TrainArgs {
     /// tagger or parser.
     #[arg(value_parser = choice::<Which>(Which::NAMES))]
     pub which: Which,
-    /// Training CoNLL-U.
+    /// Training CoNLL-U (repeatable, or a comma list): the files make one
+    /// training set. A file with no XPOS at all (UD English-Atis) gets
+    /// PTB tags derived from UPOS, FEATS, form and relation as the other
+    /// training files use them; words where that is ambiguous keep `_`
+    /// and teach the tagger their UPOS only.
+    #[arg(long, required = true, value_delimiter = ',')]
+    pub train: Vec<PathBuf>,
+    /// Development CoNLL-U (repeatable, or a comma list), one dev set
+    /// scored after every epoch; the best epoch is kept.
+    #[arg(long, required = true, value_delimiter = ',')]
+    pub dev: Vec<PathBuf>,
+    /// Also train on a command-form copy of every training sentence that
+    /// has an uppercase letter or sentence-final punctuation: all forms
+    /// lowercased, and the trailing PUNCT words that head no word removed
+    /// (the transform of `syntax eval --command-form`). Parser: a copy is
+    /// jackknife-tagged by the fold that never saw its original.
     #[arg(long)]
-    pub train: PathBuf,
-    /// Development CoNLL-U (scored after every epoch; the best epoch is kept).
-    #[arg(long)]
-    pub dev: PathBuf,
+    pub command_form_copies: bool,
     /// Output model file.
     #[arg(long)]
     pub out: PathBuf,
@@ -111,6 +123,7 @@ impl From<&TrainArgs> for TrainConfig {
             which: a.which,
             train: a.train.clone(),
             dev: a.dev.clone(),
+            command_form_copies: a.command_form_copies,
             out: a.out.clone(),
             epochs: a.epochs,
             seed: a.seed,
@@ -140,6 +153,13 @@ pub struct EvalArgs {
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Score the sentences in command form, as robot commands are written:
+    /// every FORM lowercased, and, from the end of each sentence, every
+    /// word whose UPOS is PUNCT and that heads no word removed (the first
+    /// word always stays). The other words keep their ids, tags and
+    /// heads; `--out` writes the transformed sentences.
+    #[arg(long)]
+    pub command_form: bool,
 }
 
 impl From<&EvalArgs> for EvalConfig {
@@ -148,6 +168,7 @@ impl From<&EvalArgs> for EvalConfig {
             conllu: a.conllu.clone(),
             models: a.models.clone(),
             out: a.out.clone(),
+            command_form: a.command_form,
         }
     }
 }

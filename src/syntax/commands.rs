@@ -13,7 +13,9 @@ use crate::corpus::{self, CorpusSpec, Item};
 use crate::doc::Doc;
 use crate::error::{Error, Result};
 use crate::syntax::clusters::{self, Clusters};
+use crate::syntax::command_form::{self, command_form};
 use crate::syntax::conllu::{self, Sentence};
+use crate::syntax::xpos::{self, XposMap};
 use crate::syntax::{models_dir, save, Parser, Pipeline, Tagger};
 
 /// What `corplex syntax clusters` induces word classes from, and how many.
@@ -54,10 +56,15 @@ crate::named::command_names!(Which, "model", {
 pub struct TrainConfig {
     /// tagger or parser.
     pub which: Which,
-    /// Training CoNLL-U.
-    pub train: PathBuf,
-    /// Development CoNLL-U (scored after every epoch; the best epoch is kept).
-    pub dev: PathBuf,
+    /// Training CoNLL-U files, read in order into one training set. Files
+    /// without XPOS get derived tags ([`crate::syntax::xpos`]).
+    pub train: Vec<PathBuf>,
+    /// Development CoNLL-U files, one dev set (scored after every epoch;
+    /// the best epoch is kept).
+    pub dev: Vec<PathBuf>,
+    /// Also train on a command-form copy ([`command_form`]) of every
+    /// training sentence that the transform changes.
+    pub command_form_copies: bool,
     /// Output model file.
     pub out: PathBuf,
     /// Epochs.
@@ -92,6 +99,9 @@ pub struct EvalConfig {
     /// Also write the predictions as CoNLL-U: the gold file with UPOS,
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
     pub out: Option<PathBuf>,
+    /// Score the treebank in command form ([`command_form`]): forms
+    /// lowercased, sentence-final punctuation that heads nothing removed.
+    pub command_form: bool,
 }
 
 /// What `corplex syntax parse` reads and where it writes.
@@ -120,6 +130,7 @@ fn bar(len: u64, msg: &str) -> ProgressBar {
 /// the parser trains on tags as noisy as those it will see.
 fn jackknife_tags(
     train: &[Sentence],
+    fold_key: &[usize],
     clusters: &Clusters,
     folds: usize,
     epochs: usize,
@@ -134,10 +145,12 @@ fn jackknife_tags(
         let rest: Vec<Sentence> = train
             .iter()
             .enumerate()
-            .filter(|(i, _)| i % folds != k)
+            .filter(|(i, _)| fold_key[*i] % folds != k)
             .map(|(_, s)| s.clone())
             .collect();
-        let held: Vec<usize> = (0..train.len()).filter(|i| i % folds == k).collect();
+        let held: Vec<usize> = (0..train.len())
+            .filter(|&i| fold_key[i] % folds == k)
+            .collect();
         let (t, _) = Tagger::train(
             &rest,
             &[],
@@ -169,6 +182,60 @@ fn jackknife_tags(
     Ok(tags)
 }
 
+/// Read the training and dev files of `args`: XPOS derived for the files
+/// that have none (learned from the training files that have it), then
+/// the command-form copies. Also returns each training sentence's
+/// jackknife fold key: its index, or its original's for a copy (a copy
+/// is tagged by the fold that never saw its original).
+fn read_training(args: &TrainConfig) -> Result<(Vec<Sentence>, Vec<usize>, Vec<Sentence>)> {
+    if args.train.is_empty() || args.dev.is_empty() {
+        return Err(Error::Usage(
+            "give at least one --train and one --dev file".into(),
+        ));
+    }
+    fn read(paths: &[PathBuf]) -> Result<Vec<(&PathBuf, Vec<Sentence>)>> {
+        paths
+            .iter()
+            .map(|p| Ok((p, conllu::read_file(p)?)))
+            .collect()
+    }
+    let mut train = read(&args.train)?;
+    let mut dev = read(&args.dev)?;
+    let map = XposMap::learn(
+        train
+            .iter()
+            .filter(|(_, s)| !xpos::lacks_xpos(s))
+            .flat_map(|(_, s)| s),
+    );
+    for (p, sents) in train.iter_mut().chain(dev.iter_mut()) {
+        if xpos::lacks_xpos(sents) {
+            let n = map.apply(sents);
+            let words: usize = sents.iter().map(|s| s.words.len()).sum();
+            eprintln!(
+                "corplex: {} has no XPOS: derived for {n} of {words} words, the rest left unknown",
+                p.display()
+            );
+        }
+    }
+    let mut train: Vec<Sentence> = train.into_iter().flat_map(|(_, s)| s).collect();
+    let mut fold_key: Vec<usize> = (0..train.len()).collect();
+    if args.command_form_copies {
+        let copies: Vec<(usize, Sentence)> = train
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| command_form::changes(s))
+            .map(|(i, s)| (i, command_form(s)))
+            .collect();
+        eprintln!("corplex: {} command-form copies", copies.len());
+        for (i, s) in copies {
+            fold_key.push(i);
+            train.push(s);
+        }
+    }
+    let dev = dev.into_iter().flat_map(|(_, s)| s).collect();
+    Ok((train, fold_key, dev))
+}
+
 /// Train the tagger or the parser and save the best epoch
 /// (`corplex syntax train`).
 pub fn train(args: &TrainConfig) -> Result<()> {
@@ -179,8 +246,7 @@ pub fn train(args: &TrainConfig) -> Result<()> {
     if args.which == Which::Parser && args.folds > 1 && args.fold_epochs == 0 {
         return Err(Error::Usage("--fold-epochs must be at least 1".into()));
     }
-    let train = conllu::read_file(&args.train)?;
-    let dev = conllu::read_file(&args.dev)?;
+    let (train, fold_key, dev) = read_training(args)?;
     eprintln!(
         "corplex: {} training and {} dev sentences",
         train.len(),
@@ -240,8 +306,14 @@ pub fn train(args: &TrainConfig) -> Result<()> {
             };
             let mut train = train;
             if args.folds > 1 {
-                let tags =
-                    jackknife_tags(&train, &clusters, args.folds, args.fold_epochs, args.seed)?;
+                let tags = jackknife_tags(
+                    &train,
+                    &fold_key,
+                    &clusters,
+                    args.folds,
+                    args.fold_epochs,
+                    args.seed,
+                )?;
                 for (s, t) in train.iter_mut().zip(tags) {
                     for (w, x) in s.words.iter_mut().zip(t) {
                         w.xpos = x;
@@ -302,7 +374,8 @@ pub fn train(args: &TrainConfig) -> Result<()> {
 pub struct EvalScores {
     /// UPOS accuracy.
     pub upos: f64,
-    /// XPOS accuracy.
+    /// XPOS accuracy over the words with a gold XPOS (NaN, `null` in
+    /// JSON, when none has one, as in UD English-Atis).
     pub xpos: f64,
     /// Unlabeled attachment score, punctuation included.
     pub uas: f64,
@@ -393,16 +466,19 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predic
         depth[3] += tree_depth(&to_spacy(&p.heads, &plab, &px)) as f64;
     }
     let ns = sents.len().max(1) as f64;
-    let results: Vec<(usize, usize, usize, usize, usize)> = sents
+    let results: Vec<[usize; 6]> = sents
         .iter()
         .zip(&parsed)
         .map(|(s, (tags, p))| {
             let xpos: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
             let gold = s.head_indices();
-            let (mut u, mut x, mut ua, mut la) = (0, 0, 0, 0);
+            let (mut u, mut x, mut nx, mut ua, mut la) = (0, 0, 0, 0, 0);
             for (i, w) in s.words.iter().enumerate() {
                 u += (pipe.tagger.upos(tags[i]) == w.upos) as usize;
-                x += (xpos[i] == w.xpos) as usize;
+                if !xpos::unknown(&w.xpos) {
+                    nx += 1;
+                    x += (xpos[i] == w.xpos) as usize;
+                }
                 if p.heads[i] == gold[i] {
                     ua += 1;
                     let pl = if p.heads[i] == i {
@@ -413,18 +489,22 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predic
                     la += (pl.split(':').next() == w.deprel.split(':').next()) as usize;
                 }
             }
-            (s.words.len(), u, x, ua, la)
+            [s.words.len(), u, x, nx, ua, la]
         })
         .collect();
-    let n: usize = results.iter().map(|r| r.0).sum();
-    let pct = |k: fn(&(usize, usize, usize, usize, usize)) -> usize| {
-        100.0 * results.iter().map(k).sum::<usize>() as f64 / n.max(1) as f64
-    };
+    let sum = |k: usize| results.iter().map(|r| r[k]).sum::<usize>();
+    let n = sum(0);
+    let pct = |k: usize| 100.0 * sum(k) as f64 / n.max(1) as f64;
+    let nx = sum(3);
     let scores = EvalScores {
-        upos: pct(|r| r.1),
-        xpos: pct(|r| r.2),
-        uas: pct(|r| r.3),
-        las: pct(|r| r.4),
+        upos: pct(1),
+        xpos: if nx == 0 {
+            f64::NAN
+        } else {
+            100.0 * sum(2) as f64 / nx as f64
+        },
+        uas: pct(4),
+        las: pct(5),
         tokens: n,
         tokens_per_sec: n as f64 / secs,
         load_seconds: 0.0,
@@ -499,7 +579,10 @@ pub fn parse(args: &ParseConfig) -> Result<()> {
 /// write the predictions (`corplex syntax eval`).
 pub fn eval(a: &EvalConfig) -> Result<EvalScores> {
     let (pipe, load_s) = load_pipeline(a.models.as_deref())?;
-    let sents = conllu::read_file(&a.conllu)?;
+    let mut sents = conllu::read_file(&a.conllu)?;
+    if a.command_form {
+        sents = sents.iter().map(command_form).collect();
+    }
     let (mut s, parsed) = evaluate_with(&pipe, &sents);
     s.load_seconds = load_s;
     if let Some(out) = &a.out {

@@ -7,6 +7,7 @@
 //! classes the tagger's features use from raw text.
 
 pub mod clusters;
+pub mod command_form;
 pub mod commands;
 pub mod conllu;
 pub mod hugebuf;
@@ -14,6 +15,7 @@ pub mod parser;
 pub mod perceptron;
 pub mod tagger;
 pub mod tree;
+pub mod xpos;
 
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::syntax::clusters::Clusters;
 use crate::syntax::conllu::Sentence;
 use crate::syntax::perceptron::{argmax, argmax_fixed, feat, hash_str, mix, Model, Trainer};
+use crate::syntax::xpos;
 
 /// A trained tagger.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -254,26 +255,32 @@ impl Tagger {
         self.model.n_features()
     }
 
-    /// (UPOS, XPOS) accuracy on gold-tokenized sentences.
+    /// (UPOS, XPOS) accuracy on gold-tokenized sentences; XPOS over the
+    /// words that have one.
     pub fn evaluate(&self, sents: &[Sentence]) -> (f64, f64) {
         use rayon::prelude::*;
-        let (n, u, x) = sents
+        let (n, u, x, nx) = sents
             .par_iter()
             .map(|s| {
                 let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
                 let tags = self.tag(&words);
-                let mut u = 0;
-                let mut x = 0;
+                let (mut u, mut x, mut nx) = (0, 0, 0);
                 for (w, &t) in s.words.iter().zip(&tags) {
                     u += (self.upos(t) == w.upos) as usize;
-                    x += (self.xpos(t) == w.xpos) as usize;
+                    if !xpos::unknown(&w.xpos) {
+                        nx += 1;
+                        x += (self.xpos(t) == w.xpos) as usize;
+                    }
                 }
-                (s.words.len(), u, x)
+                (s.words.len(), u, x, nx)
             })
-            .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+            .reduce(
+                || (0, 0, 0, 0),
+                |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2, a.3 + b.3),
+            );
         (
             100.0 * u as f64 / n.max(1) as f64,
-            100.0 * x as f64 / n.max(1) as f64,
+            100.0 * x as f64 / nx.max(1) as f64,
         )
     }
 
@@ -283,7 +290,10 @@ impl Tagger {
     }
 
     /// Train on `train`, scoring `dev` after each epoch; the epoch with the
-    /// best dev XPOS+UPOS is kept. With non-empty `clusters` the cluster
+    /// best dev XPOS+UPOS is kept. A word whose XPOS is unknown (`_`, see
+    /// [`crate::syntax::xpos`]) adds no class and no tag-dictionary count,
+    /// and its target is the best-scoring class of its gold UPOS, so only
+    /// its UPOS is learned from it. With non-empty `clusters` the cluster
     /// features are used, and the classes are stored in the model.
     /// `epochs` of 0 is a usage error.
     #[allow(clippy::too_many_arguments)]
@@ -306,7 +316,7 @@ impl Tagger {
         let mut classes = Vec::new();
         let mut counts: FxHashMap<&str, FxHashMap<u16, u32>> = FxHashMap::default();
         for s in train {
-            for w in &s.words {
+            for w in s.words.iter().filter(|w| !xpos::unknown(&w.xpos)) {
                 let key = (w.xpos.clone(), w.upos.clone());
                 let c = *class_of.entry(key.clone()).or_insert_with(|| {
                     classes.push(key);
@@ -350,7 +360,7 @@ impl Tagger {
                 let toks = prepare(&words, clusters);
                 let mut prev: Vec<u16> = Vec::with_capacity(words.len());
                 for (i, w) in s.words.iter().enumerate() {
-                    let gold = class_of[&(w.xpos.clone(), w.upos.clone())];
+                    let known = class_of.get(&(w.xpos.clone(), w.upos.clone())).copied();
                     if let Some(&c) = tagdict.get(words[i]) {
                         prev.push(c);
                         continue;
@@ -368,9 +378,14 @@ impl Tagger {
                     features(&toks, i, p1, p2, with_clusters, &mut feats);
                     trainer.scores(&feats, &mut scores);
                     let guess = argmax(&scores, |_| true).unwrap_or(0);
+                    // XPOS unknown: the best class of the gold UPOS is the target
+                    let gold = match known {
+                        Some(c) => c as usize,
+                        None => argmax(&scores, |c| classes[c].1 == w.upos).unwrap_or(guess),
+                    };
                     trainer.tick();
-                    trainer.update(gold as usize, guess, &feats);
-                    correct += (guess == gold as usize) as usize;
+                    trainer.update(gold, guess, &feats);
+                    correct += (guess == gold) as usize;
                     total += 1;
                     prev.push(guess as u16);
                 }

@@ -99,6 +99,9 @@ pub struct AnalyzeArgs {
     /// Face BERT token-classification folder with PTB tag labels).
     #[arg(long, default_value = "perceptron", value_name = "T")]
     pub tagger: String,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -116,7 +119,7 @@ impl AnalyzeArgs {
             entropy_base: self.entropy_base,
             entropy_norm: self.entropy_norm,
             vocabulary: false,
-            pipeline: self.tagger.parse()?,
+            pipeline: self.syntax.choice(&self.tagger)?,
         })
     }
 }

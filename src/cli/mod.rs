@@ -4,6 +4,7 @@
 //!
 //! - `mod.rs`: [`Cli`], [`Command`], the dispatch [`run`], [`set_threads`]
 //!   and [`choice`] (a library enum's names as possible values);
+//! - [`accurate`] for `--syntax` and `syntax train accurate`'s flags;
 //! - [`analyze`] for `analyze`, the reader flags and `syllables`;
 //! - [`syntax`] for `syntax train|eval|parse|clusters`;
 //! - [`report`] for `report` (and `compare`);
@@ -13,6 +14,7 @@
 //! - `world` for `world generate` and `evaluate` (`planning`);
 //! - `serve` for `serve` and `serve-bench` (`planning`).
 
+pub mod accurate;
 pub mod analyze;
 pub mod bench;
 #[cfg(feature = "planning")]

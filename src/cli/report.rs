@@ -24,6 +24,9 @@ pub struct ReportArgs {
     /// POS tagger: `perceptron` (built in) or `bert:DIR`.
     #[arg(long, default_value = "perceptron", value_name = "T")]
     pub tagger: String,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -36,6 +39,8 @@ impl From<ReportArgs> for ReportConfig {
             out: a.out,
             registry: a.registry,
             tagger: a.tagger,
+            syntax: a.syntax.syntax,
+            syntax_model: a.syntax.syntax_model,
             quiet: a.quiet,
         }
     }
@@ -79,6 +84,9 @@ pub struct CompareArgs {
     /// POS tagger: `perceptron` (built in) or `bert:DIR`.
     #[arg(long, default_value = "perceptron", value_name = "T")]
     pub tagger: String,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
     /// Reader options for the new corpus (references are read as `report`
     /// reads them).
     #[command(flatten)]
@@ -103,7 +111,7 @@ impl CompareArgs {
             seed: self.seed,
             types_at: self.types_at,
             registry: self.registry.clone(),
-            pipeline: self.tagger.parse()?,
+            pipeline: self.syntax.choice(&self.tagger)?,
             read: self.read.options()?,
         })
     }

@@ -103,6 +103,9 @@ pub struct TrainArgs {
     /// EWT alone they cost 0.08 dev UAS).
     #[arg(long)]
     pub parser_clusters: bool,
+    /// The accurate model's settings.
+    #[command(flatten)]
+    pub accurate: super::accurate::AccurateTrainArgs,
 }
 
 impl From<&TrainArgs> for TrainConfig {
@@ -140,6 +143,9 @@ pub struct EvalArgs {
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
 }
 
 impl From<&EvalArgs> for EvalConfig {
@@ -148,6 +154,7 @@ impl From<&EvalArgs> for EvalConfig {
             conllu: a.conllu.clone(),
             models: a.models.clone(),
             out: a.out.clone(),
+            syntax: Default::default(),
         }
     }
 }
@@ -163,6 +170,9 @@ pub struct ParseArgs {
     /// Models folder.
     #[arg(long)]
     pub models: Option<PathBuf>,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
 }
 
 impl From<&ParseArgs> for ParseConfig {
@@ -171,6 +181,7 @@ impl From<&ParseArgs> for ParseConfig {
             specs: a.specs.clone(),
             out: a.out.clone(),
             models: a.models.clone(),
+            syntax: Default::default(),
         }
     }
 }
@@ -178,9 +189,12 @@ impl From<&ParseArgs> for ParseConfig {
 /// Run a `syntax` subcommand.
 pub fn run(cmd: &SyntaxCmd) -> Result<()> {
     match cmd {
+        SyntaxCmd::Train(a) if a.which == Which::Accurate => super::accurate::train(a),
         SyntaxCmd::Train(a) => commands::train(&a.into()),
         SyntaxCmd::Eval(a) => {
-            let s = commands::eval(&a.into())?;
+            let mut c = EvalConfig::from(a);
+            c.syntax = a.syntax.choice("perceptron")?;
+            let s = commands::eval(&c)?;
             if a.json {
                 println!(
                     "{}",
@@ -192,7 +206,11 @@ pub fn run(cmd: &SyntaxCmd) -> Result<()> {
             }
             Ok(())
         }
-        SyntaxCmd::Parse(a) => commands::parse(&a.into()),
+        SyntaxCmd::Parse(a) => {
+            let mut c = ParseConfig::from(a);
+            c.syntax = a.syntax.choice("perceptron")?;
+            commands::parse(&c)
+        }
         SyntaxCmd::Clusters(a) => commands::induce_clusters(&a.into()),
     }
 }

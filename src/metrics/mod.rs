@@ -231,6 +231,7 @@ impl Accumulator {
             entropy_vb: ent(1),
             entropy_ad: ent(2),
             depth_hist: groups.syntax.then(|| self.depth.hist.clone()),
+            syntax: cx.pipeline.map(|p| p.syntax_name().to_string()),
         }
     }
 }
@@ -274,6 +275,9 @@ pub struct Summary {
     pub entropy_ad: Option<f64>,
     /// Sentences per depth.
     pub depth_hist: Option<std::collections::BTreeMap<u32, u64>>,
+    /// The syntax pipeline that tagged and parsed (`--syntax`: `fast` or
+    /// `accurate`); none when no group needed it.
+    pub syntax: Option<String>,
 }
 
 impl Summary {

@@ -126,8 +126,8 @@ struct Layer {
     out_norm: Norm,
 }
 
-/// `BertForTokenClassification`.
-pub struct BertTagger {
+/// A BERT encoder (embeddings and layers, no head): ids to hidden states.
+pub struct BertEncoder {
     /// Its shape.
     pub config: BertConfig,
     word: Tensor,
@@ -135,14 +135,11 @@ pub struct BertTagger {
     typ: Tensor,
     emb_norm: Norm,
     layers: Vec<Layer>,
-    classifier: Linear,
-    /// Label names by id.
-    pub labels: Vec<String>,
 }
 
-impl BertTagger {
+impl BertEncoder {
     /// Build from HF tensors (`bert.` prefix optional).
-    pub fn from_tensors(config: BertConfig, t: &HashMap<String, Tensor>) -> CResult<BertTagger> {
+    pub fn from_tensors(config: BertConfig, t: &HashMap<String, Tensor>) -> CResult<BertEncoder> {
         let get = |n: &str| -> CResult<Tensor> {
             t.get(n)
                 .or_else(|| t.get(&format!("bert.{n}")))
@@ -177,27 +174,45 @@ impl BertTagger {
                 })
             })
             .collect::<CResult<Vec<_>>>()?;
-        let classifier = lin("classifier")?;
-        let n_labels = classifier.w.dim(0)?;
-        let labels = (0..n_labels)
-            .map(|i| {
-                config
-                    .id2label
-                    .get(&i.to_string())
-                    .cloned()
-                    .unwrap_or_else(|| format!("LABEL_{i}"))
-            })
-            .collect();
-        Ok(BertTagger {
+        Ok(BertEncoder {
             word: get("embeddings.word_embeddings.weight")?,
             pos: get("embeddings.position_embeddings.weight")?,
             typ: get("embeddings.token_type_embeddings.weight")?,
             emb_norm: norm("embeddings.LayerNorm")?,
             layers,
-            classifier,
-            labels,
             config,
         })
+    }
+
+    /// The HF names of the tensors this encoder reads, without prefix.
+    pub fn tensor_names(config: &BertConfig) -> Vec<String> {
+        let mut names: Vec<String> = [
+            "embeddings.word_embeddings.weight",
+            "embeddings.position_embeddings.weight",
+            "embeddings.token_type_embeddings.weight",
+            "embeddings.LayerNorm.weight",
+            "embeddings.LayerNorm.bias",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        for l in 0..config.num_hidden_layers {
+            for m in [
+                "attention.self.query",
+                "attention.self.key",
+                "attention.self.value",
+                "attention.output.dense",
+                "attention.output.LayerNorm",
+                "intermediate.dense",
+                "output.dense",
+                "output.LayerNorm",
+            ] {
+                for wb in ["weight", "bias"] {
+                    names.push(format!("encoder.layer.{l}.{m}.{wb}"));
+                }
+            }
+        }
+        names
     }
 
     fn act(&self, x: &Tensor) -> CResult<Tensor> {
@@ -207,7 +222,7 @@ impl BertTagger {
         }
     }
 
-    /// Logits `[B, T, labels]` for ids `[B, T]` and a 0/1 attention mask.
+    /// Hidden states `[B, T, hidden]` for ids `[B, T]` and a 0/1 attention mask.
     pub fn forward(&self, ids: &Tensor, mask: &Tensor) -> CResult<Tensor> {
         let (b, t) = ids.dims2()?;
         let h = self.config.hidden_size;
@@ -238,7 +253,53 @@ impl BertTagger {
             let m = l.out.forward(&self.act(&l.inter.forward(&x)?)?)?;
             x = l.out_norm.forward(&(m + &x)?)?;
         }
-        self.classifier.forward(&x)
+        Ok(x)
+    }
+}
+
+/// `BertForTokenClassification`.
+pub struct BertTagger {
+    /// Its shape.
+    pub config: BertConfig,
+    encoder: BertEncoder,
+    classifier: Linear,
+    /// Label names by id.
+    pub labels: Vec<String>,
+}
+
+impl BertTagger {
+    /// Build from HF tensors (`bert.` prefix optional).
+    pub fn from_tensors(config: BertConfig, t: &HashMap<String, Tensor>) -> CResult<BertTagger> {
+        let get = |n: &str| -> CResult<Tensor> {
+            t.get(n)
+                .cloned()
+                .ok_or_else(|| candle_core::Error::Msg(format!("missing tensor `{n}`")))
+        };
+        let classifier = Linear {
+            w: get("classifier.weight")?,
+            b: get("classifier.bias")?,
+        };
+        let n_labels = classifier.w.dim(0)?;
+        let labels = (0..n_labels)
+            .map(|i| {
+                config
+                    .id2label
+                    .get(&i.to_string())
+                    .cloned()
+                    .unwrap_or_else(|| format!("LABEL_{i}"))
+            })
+            .collect();
+        Ok(BertTagger {
+            encoder: BertEncoder::from_tensors(config.clone(), t)?,
+            classifier,
+            labels,
+            config,
+        })
+    }
+
+    /// Logits `[B, T, labels]` for ids `[B, T]` and a 0/1 attention mask.
+    pub fn forward(&self, ids: &Tensor, mask: &Tensor) -> CResult<Tensor> {
+        self.classifier.forward(&self.encoder.forward(ids, mask)?)
     }
 }
 

@@ -38,6 +38,10 @@ pub struct ReportConfig {
     pub registry: Option<PathBuf>,
     /// POS tagger: `perceptron` (built in) or `bert:DIR`.
     pub tagger: String,
+    /// Syntax pipeline (`--syntax`).
+    pub syntax: crate::syntax::accurate::SyntaxMode,
+    /// The accurate model's folder (`--syntax-model`).
+    pub syntax_model: Option<PathBuf>,
     /// No progress bar.
     pub quiet: bool,
 }
@@ -234,7 +238,8 @@ pub fn write_plots(out: &Path, rows: &[Row]) -> Result<()> {
 
 /// Run `corplex report`.
 pub fn run(args: &ReportConfig) -> Result<()> {
-    let pipeline: crate::syntax::PipelineChoice = args.tagger.parse()?;
+    let pipeline =
+        crate::syntax::accurate::choose(&args.tagger, args.syntax, args.syntax_model.as_deref())?;
     let root = crate::bench::data_root(args.data.as_deref());
     let reg = Registry::load(&args.registry.clone().unwrap_or_else(registry::default_path))?;
     let (results, missing) = analyze_registry(&reg, &root, None, &pipeline, args.quiet)?;

@@ -187,6 +187,8 @@ impl Profile {
             entropy_vb: has_syntax.then(|| e.entropy(1, base, norm)),
             entropy_ad: has_syntax.then(|| e.entropy(2, base, norm)),
             depth_hist: has_syntax.then(|| self.depth_hist.clone()),
+            // profiles do not record the pipeline
+            syntax: None,
         }
     }
 

@@ -86,7 +86,8 @@ pub fn entropy_csv(rows: &[Row]) -> String {
 
 /// `tables.md`: both tables and the absent corpora.
 pub fn markdown(rows: &[Row], missing: &[Missing]) -> String {
-    let mut out = String::from("## Dataset complexity\n\n| Dataset | Group | Kincaid | Depth mean (var) | #Types |\n|---|---|---:|---:|---:|\n");
+    let note = syntax_note(rows);
+    let mut out = format!("## Dataset complexity\n\n{note}| Dataset | Group | Kincaid | Depth mean (var) | #Types |\n|---|---|---:|---:|---:|\n");
     for r in rows {
         let s = &r.summary;
         out.push_str(&format!(
@@ -99,9 +100,9 @@ pub fn markdown(rows: &[Row], missing: &[Missing]) -> String {
             s.types.map(|t| t.to_string()).unwrap_or_default()
         ));
     }
-    out.push_str(
-        "\n## Entropy per POS family (bits)\n\n| Dataset | NN | VB | AD |\n|---|---:|---:|---:|\n",
-    );
+    out.push_str(&format!(
+        "\n## Entropy per POS family (bits)\n\n{note}| Dataset | NN | VB | AD |\n|---|---:|---:|---:|\n",
+    ));
     for r in rows {
         let s = &r.summary;
         out.push_str(&format!(
@@ -119,6 +120,23 @@ pub fn markdown(rows: &[Row], missing: &[Missing]) -> String {
         }
     }
     out
+}
+
+/// The line naming the syntax pipeline(s) behind depth and entropy
+/// (`--syntax`), with its blank line; empty when no row ran syntax.
+fn syntax_note(rows: &[Row]) -> String {
+    let names: std::collections::BTreeSet<&str> = rows
+        .iter()
+        .filter_map(|r| r.summary.syntax.as_deref())
+        .collect();
+    if names.is_empty() {
+        return String::new();
+    }
+    let list: Vec<String> = names.iter().map(|n| format!("`{n}`")).collect();
+    format!(
+        "Depth and entropy from the {} syntax pipeline (`--syntax`).\n\n",
+        list.join(" and ")
+    )
 }
 
 fn tex_escape(s: &str) -> String {

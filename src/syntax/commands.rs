@@ -42,11 +42,14 @@ pub enum Which {
     Tagger,
     /// The dependency parser.
     Parser,
+    /// The transformer tagger and biaffine parser (`--syntax accurate`).
+    Accurate,
 }
 
 crate::named::command_names!(Which, "model", {
     Tagger => "tagger", "The POS tagger",
     Parser => "parser", "The dependency parser",
+    Accurate => "accurate", "The MiniLM tagger and biaffine parser of --syntax accurate",
 });
 
 /// What `corplex syntax train` trains, on which data, with which settings.
@@ -92,6 +95,8 @@ pub struct EvalConfig {
     /// Also write the predictions as CoNLL-U: the gold file with UPOS,
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
     pub out: Option<PathBuf>,
+    /// Which syntax pipeline (`--syntax`).
+    pub syntax: crate::syntax::PipelineChoice,
 }
 
 /// What `corplex syntax parse` reads and where it writes.
@@ -103,6 +108,8 @@ pub struct ParseConfig {
     pub out: Option<PathBuf>,
     /// Models folder.
     pub models: Option<PathBuf>,
+    /// Which syntax pipeline (`--syntax`).
+    pub syntax: crate::syntax::PipelineChoice,
 }
 
 fn bar(len: u64, msg: &str) -> ProgressBar {
@@ -176,6 +183,11 @@ pub fn train(args: &TrainConfig) -> Result<()> {
     if args.epochs == 0 {
         return Err(Error::Usage("--epochs must be at least 1".into()));
     }
+    if args.which == Which::Accurate {
+        return Err(Error::Usage(
+            "the accurate model trains with crate::syntax::accurate::train::train".into(),
+        ));
+    }
     if args.which == Which::Parser && args.folds > 1 && args.fold_epochs == 0 {
         return Err(Error::Usage("--fold-epochs must be at least 1".into()));
     }
@@ -193,6 +205,8 @@ pub fn train(args: &TrainConfig) -> Result<()> {
     let pb = bar(args.epochs as u64, "epochs");
     let t0 = Instant::now();
     match args.which {
+        // refused above
+        Which::Accurate => {}
         Which::Tagger => {
             let (t, hist) = Tagger::train(
                 &train,
@@ -325,8 +339,8 @@ pub struct EvalScores {
 }
 
 /// Tag and parse gold-tokenized sentences and score them.
-pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
-    evaluate_with(pipe, sents).0
+pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> Result<EvalScores> {
+    Ok(evaluate_with(pipe, sents)?.0)
 }
 
 /// Tag classes and parse of each sentence.
@@ -358,19 +372,14 @@ pub fn predicted(pipe: &Pipeline, sents: &[Sentence], parsed: &Predictions) -> V
 }
 
 /// [`evaluate`], also returning the tags and parses.
-pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predictions) {
+pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores, Predictions)> {
     use crate::syntax::tree::{to_spacy, tree_depth};
     let t0 = Instant::now();
-    let parsed: Predictions = sents
-        .par_iter()
-        .map(|s| {
-            let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
-            let tags = pipe.tagger.tag(&words);
-            let xpos: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
-            let p = pipe.parser.parse(&words, &xpos);
-            (tags, p)
-        })
+    let words: Vec<Vec<&str>> = sents
+        .iter()
+        .map(|s| s.words.iter().map(|w| w.form.as_str()).collect())
         .collect();
+    let parsed: Predictions = pipe.predict(&words)?;
     let secs = t0.elapsed().as_secs_f64();
     let mut depth = [0f64; 4];
     for (s, (tags, p)) in sents.iter().zip(&parsed) {
@@ -433,12 +442,31 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predic
         depth_gold_spacy: depth[2] / ns,
         depth_parsed_spacy: depth[3] / ns,
     };
-    (scores, parsed)
+    Ok((scores, parsed))
 }
 
-fn load_pipeline(dir: Option<&Path>) -> Result<(Pipeline, f64)> {
+fn load_pipeline(
+    dir: Option<&Path>,
+    choice: &crate::syntax::PipelineChoice,
+) -> Result<(Pipeline, f64)> {
     let t0 = Instant::now();
     let p = Pipeline::load(&dir.map(Path::to_path_buf).unwrap_or_else(models_dir))?;
+    let p = match choice {
+        #[cfg(feature = "transformer")]
+        crate::syntax::PipelineChoice::Accurate(d) => {
+            crate::syntax::accurate::Mapped::attach(p, d)?
+        }
+        #[cfg(feature = "transformer")]
+        crate::syntax::PipelineChoice::Bert(d) => p.with_bert(d)?,
+        crate::syntax::PipelineChoice::Perceptron => p,
+        #[cfg(not(feature = "transformer"))]
+        other => {
+            return Err(Error::Usage(format!(
+                "--syntax {}: this build has no `transformer` feature",
+                other.syntax_name()
+            )))
+        }
+    };
     Ok((p, t0.elapsed().as_secs_f64()))
 }
 
@@ -458,7 +486,7 @@ fn read_texts(specs: &[String]) -> Result<Vec<String>> {
 /// Tag and parse text into CoNLL-U, to `out` or stdout
 /// (`corplex syntax parse`).
 pub fn parse(args: &ParseConfig) -> Result<()> {
-    let (pipe, _) = load_pipeline(args.models.as_deref())?;
+    let (pipe, _) = load_pipeline(args.models.as_deref(), &args.syntax)?;
     let mut texts: Vec<String> = Vec::new();
     if args.specs.is_empty() {
         for line in std::io::stdin().lock().lines() {
@@ -498,9 +526,9 @@ pub fn parse(args: &ParseConfig) -> Result<()> {
 /// Tag and parse gold-tokenized CoNLL-U and score it; with `out`, also
 /// write the predictions (`corplex syntax eval`).
 pub fn eval(a: &EvalConfig) -> Result<EvalScores> {
-    let (pipe, load_s) = load_pipeline(a.models.as_deref())?;
+    let (pipe, load_s) = load_pipeline(a.models.as_deref(), &a.syntax)?;
     let sents = conllu::read_file(&a.conllu)?;
-    let (mut s, parsed) = evaluate_with(&pipe, &sents);
+    let (mut s, parsed) = evaluate_with(&pipe, &sents)?;
     s.load_seconds = load_s;
     if let Some(out) = &a.out {
         let mut bytes = Vec::new();

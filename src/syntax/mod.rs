@@ -6,6 +6,7 @@
 //! [`perceptron`] is the shared learner; [`clusters`] induces the word
 //! classes the tagger's features use from raw text.
 
+pub mod accurate;
 pub mod clusters;
 pub mod commands;
 pub mod conllu;
@@ -72,6 +73,11 @@ pub struct Pipeline {
     /// perceptron's (XPOS, UPOS) class of the same XPOS.
     #[cfg(feature = "transformer")]
     pub bert: Option<(crate::nn::bert::BertPos, Vec<u16>)>,
+    /// The `accurate` tagger and parser (`--syntax accurate`), which then
+    /// replaces both perceptrons, with its tag pairs and labels mapped to
+    /// this pipeline's tag classes and label indices.
+    #[cfg(feature = "transformer")]
+    pub accurate: Option<accurate::Mapped>,
 }
 
 /// Which syntax pipeline a run uses: the built-in perceptrons, or a local
@@ -85,6 +91,19 @@ pub enum PipelineChoice {
     /// A BERT POS tagger (a Hugging Face token-classification folder) whose
     /// tags feed the perceptron parser.
     Bert(PathBuf),
+    /// The `accurate` tagger and parser of a model folder
+    /// (`--syntax accurate`, see [`accurate`]).
+    Accurate(PathBuf),
+}
+
+impl PipelineChoice {
+    /// The `--syntax` name of this choice: `fast` or `accurate`.
+    pub fn syntax_name(&self) -> &'static str {
+        match self {
+            PipelineChoice::Accurate(_) => "accurate",
+            _ => "fast",
+        }
+    }
 }
 
 impl std::str::FromStr for PipelineChoice {
@@ -139,6 +158,8 @@ impl Pipeline {
             parser: p?,
             #[cfg(feature = "transformer")]
             bert: None,
+            #[cfg(feature = "transformer")]
+            accurate: None,
         })
     }
 
@@ -185,6 +206,15 @@ impl Pipeline {
             PipelineChoice::Perceptron => p,
             #[cfg(feature = "transformer")]
             PipelineChoice::Bert(dir) => p.with_bert(dir)?,
+            #[cfg(feature = "transformer")]
+            PipelineChoice::Accurate(dir) => accurate::Mapped::attach(p, dir)?,
+            #[cfg(not(feature = "transformer"))]
+            PipelineChoice::Accurate(dir) => {
+                return Err(Error::Usage(format!(
+                    "--syntax accurate ({}): this build has no `transformer` feature",
+                    dir.display()
+                )))
+            }
             #[cfg(not(feature = "transformer"))]
             PipelineChoice::Bert(dir) => {
                 return Err(Error::Usage(format!(
@@ -207,6 +237,10 @@ impl Pipeline {
     /// without, every word is left as its own root (label 0), for metrics
     /// that read only the tags. A BERT tagger's failure is returned.
     pub fn annotate_with(&self, doc: &mut Doc, parse: bool) -> Result<()> {
+        #[cfg(feature = "transformer")]
+        if let Some(acc) = &self.accurate {
+            return acc.annotate(doc);
+        }
         let n = doc.tokens.len();
         let mut syn = crate::doc::Syntax {
             tags: Vec::with_capacity(n),
@@ -289,6 +323,34 @@ impl Pipeline {
                 tree::to_spacy(&heads, &labels, &xpos)
             }
         }
+    }
+
+    /// Tag classes and parse of each gold-tokenized sentence (`syntax
+    /// eval`): the accurate model when there is one, else the perceptrons.
+    pub fn predict(&self, sents: &[Vec<&str>]) -> Result<Vec<(Vec<u16>, parser::Parse)>> {
+        #[cfg(feature = "transformer")]
+        if let Some(acc) = &self.accurate {
+            return acc.predict(sents);
+        }
+        use rayon::prelude::*;
+        Ok(sents
+            .par_iter()
+            .map(|words| {
+                let tags = self.tagger.tag(words);
+                let xpos: Vec<&str> = tags.iter().map(|&t| self.tagger.xpos(t)).collect();
+                let p = self.parser.parse(words, &xpos);
+                (tags, p)
+            })
+            .collect())
+    }
+
+    /// The `--syntax` name of this pipeline: `accurate` or `fast`.
+    pub fn syntax_name(&self) -> &'static str {
+        #[cfg(feature = "transformer")]
+        if self.accurate.is_some() {
+            return "accurate";
+        }
+        "fast"
     }
 
     /// XPOS string of a tag class.

@@ -49,6 +49,9 @@ pub struct AccurateTrainArgs {
     /// Accurate only: sentences per optimizer step.
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
+    /// Accurate only: training sentences with more pieces are left out.
+    #[arg(long, default_value_t = 256)]
+    pub max_pieces: usize,
     /// Accurate only: peak learning rate of the encoder.
     #[arg(long, default_value_t = 5e-5)]
     pub lr_encoder: f64,
@@ -107,6 +110,7 @@ pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
             max_sentences: a.max_sentences,
             max_dev_sentences: a.max_dev_sentences,
             batch_size: a.batch_size,
+            max_pieces: a.max_pieces,
             lr_encoder: a.lr_encoder,
             lr_heads: a.lr_heads,
             arc_dim: a.arc_dim,

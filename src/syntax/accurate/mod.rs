@@ -434,6 +434,12 @@ mod load {
         let tmp = path.with_extension("safetensors.tmp");
         candle_core::safetensors::save(t, &tmp)
             .map_err(|e| Error::Other(format!("{}: {e}", tmp.display())))?;
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o644))
+                .map_err(|e| Error::io(&tmp, e))?;
+        }
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
     }
 

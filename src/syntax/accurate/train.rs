@@ -51,6 +51,8 @@ pub struct AccurateTrainConfig {
     pub max_dev_sentences: Option<usize>,
     /// Sentences per step.
     pub batch_size: usize,
+    /// Training sentences with more WordPiece pieces are left out (memory).
+    pub max_pieces: usize,
     /// Encoder peak learning rate.
     pub lr_encoder: f64,
     /// Heads peak learning rate.
@@ -102,6 +104,20 @@ pub struct EpochScores {
     pub las: f64,
     /// Training sentences per second (forward and backward).
     pub sentences_per_sec: f64,
+    /// Training sentences per CPU-second of this process (all threads;
+    /// the machine-independent rate when the cores are shared).
+    pub sentences_per_cpu_sec: f64,
+}
+
+/// CPU seconds this process has used (user + system, all threads).
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage writes into the struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0.0;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
 }
 
 /// Where training stands, saved with the checkpoint.
@@ -302,7 +318,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
     // examples
     let net0 = Biaffine::from_tensors(config.clone(), &weights).map_err(crate::nn::cerr)?;
     let helper = Accurate::new(net0, tok.clone(), special, Device::Cpu);
-    let max = helper.max_pieces();
+    let max = helper.max_pieces().min(a.max_pieces);
     let (ui, xi, li) = (
         index(&config.upos),
         index(&config.xpos),
@@ -429,6 +445,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
     while state.epoch < a.epochs && state.step < total {
         let batches = epoch_batches(&examples, a.batch_size, a.seed, state.epoch);
         let t_epoch = Instant::now();
+        let cpu0 = cpu_seconds();
         let mut sents_done = 0usize;
         for bi in state.batch..batches.len() {
             if state.step >= total {
@@ -517,6 +534,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
             }
         }
         let secs = t_epoch.elapsed().as_secs_f64();
+        let cpu = cpu_seconds() - cpu0;
         let done_batches = state.batch;
         // score the epoch on dev
         let net = Biaffine::from_tensors(config.clone(), &p.tensors()).map_err(cerr)?;
@@ -530,10 +548,11 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
             uas,
             las,
             sentences_per_sec: sents_done as f64 / secs.max(1e-9),
+            sentences_per_cpu_sec: sents_done as f64 / cpu.max(1e-9),
         };
         eprintln!(
-            "epoch {:>2}  loss {:.4}  dev UPOS {:.2}  XPOS {:.2}  UAS {:.2}  LAS {:.2}  ({:.0}s, {:.2} sentences/s)",
-            sc.epoch, sc.loss, sc.upos, sc.xpos, sc.uas, sc.las, secs, sc.sentences_per_sec
+            "epoch {:>2}  loss {:.4}  dev UPOS {:.2}  XPOS {:.2}  UAS {:.2}  LAS {:.2}  ({:.0}s; training {:.2} sentences/s, {:.2} per CPU-second)",
+            sc.epoch, sc.loss, sc.upos, sc.xpos, sc.uas, sc.las, secs, sc.sentences_per_sec, sc.sentences_per_cpu_sec
         );
         let score = upos + las;
         if state.best.is_none_or(|(b, _)| score > b) {

@@ -1,0 +1,427 @@
+//! The `accurate` syntax pipeline: `--syntax fast|accurate`, the model
+//! folder's checks (one-line errors, exit 2), and a tiny model trained here
+//! end to end (a random-init 2-layer encoder of width 32 with MiniLM's
+//! tokenizer, a few EWT and Atis sentences) to load, run and reproduce.
+#![cfg(feature = "transformer")]
+
+mod common;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use candle_core::{Device, Tensor};
+use common::{analyze_json, corplex, shared};
+use corplex::syntax::accurate::model::{
+    self, AccurateConfig, EncoderShape, Pooling, TrainSettings,
+};
+use corplex::syntax::accurate::train::{train, AccurateTrainConfig};
+use corplex::syntax::conllu;
+
+fn nlp() -> PathBuf {
+    shared().join("nlp")
+}
+
+/// A random-init encoder folder: MiniLM's tokenizer, width 32, 2 layers.
+fn tiny_encoder(dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    let shape = EncoderShape {
+        vocab_size: 30522,
+        hidden_size: 32,
+        num_hidden_layers: 2,
+        num_attention_heads: 2,
+        intermediate_size: 64,
+        max_position_embeddings: 128,
+        type_vocab_size: 2,
+        layer_norm_eps: 1e-12,
+        hidden_act: "gelu".into(),
+    };
+    let cfg = AccurateConfig {
+        format: model::FORMAT.into(),
+        encoder: shape.clone(),
+        arc_dim: 1,
+        label_dim: 1,
+        dropout: 0.0,
+        pooling: Pooling::First,
+        upos: vec!["X".into()],
+        xpos: vec!["X".into()],
+        labels: vec!["root".into()],
+        train: TrainSettings {
+            epochs: 1,
+            seed: 1,
+            batch_size: 1,
+            lr_encoder: 0.0,
+            lr_heads: 0.0,
+            warmup: 0.0,
+            weight_decay: 0.0,
+            beta1: 0.0,
+            beta2: 0.0,
+            eps: 0.0,
+            clip: 0.0,
+            sentences: 0,
+            train: vec![],
+            dev: vec![],
+        },
+    };
+    let mut t = HashMap::new();
+    let mut state = 12345u64;
+    for (name, dims) in model::tensor_shapes(&cfg) {
+        let Some(bare) = name.strip_prefix("bert.") else {
+            continue;
+        };
+        let n: usize = dims.iter().product();
+        let data: Vec<f32> = if bare.contains("LayerNorm.weight") {
+            vec![1.0; n]
+        } else {
+            (0..n)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 0.1
+                })
+                .collect()
+        };
+        t.insert(
+            bare.to_string(),
+            Tensor::from_vec(data, dims, &Device::Cpu).unwrap(),
+        );
+    }
+    candle_core::safetensors::save(&t, dir.join("model.safetensors")).unwrap();
+    let hf = serde_json::json!({
+        "vocab_size": shape.vocab_size,
+        "hidden_size": shape.hidden_size,
+        "num_hidden_layers": shape.num_hidden_layers,
+        "num_attention_heads": shape.num_attention_heads,
+        "intermediate_size": shape.intermediate_size,
+        "max_position_embeddings": shape.max_position_embeddings,
+        "type_vocab_size": 2,
+        "hidden_act": "gelu"
+    });
+    std::fs::write(dir.join("config.json"), hf.to_string()).unwrap();
+    std::fs::copy(
+        nlp().join("minilm_l6_v2/tokenizer.json"),
+        dir.join("tokenizer.json"),
+    )
+    .unwrap();
+}
+
+/// The first `n` sentences of a treebank, written to `out`.
+fn head(src: &Path, n: usize, out: &Path) -> PathBuf {
+    let mut s = conllu::read_file(src).unwrap();
+    s.truncate(n);
+    let mut bytes = Vec::new();
+    conllu::write(&mut bytes, &s).unwrap();
+    std::fs::write(out, bytes).unwrap();
+    out.to_path_buf()
+}
+
+struct Data {
+    _dir: tempfile::TempDir,
+    encoder: PathBuf,
+    train: Vec<PathBuf>,
+    dev: Vec<PathBuf>,
+}
+
+fn data() -> &'static Data {
+    static D: OnceLock<Data> = OnceLock::new();
+    D.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let encoder = dir.path().join("encoder");
+        tiny_encoder(&encoder);
+        let n = nlp();
+        let train = vec![
+            head(
+                &n.join("ud_english_ewt/en_ewt-ud-train.conllu"),
+                16,
+                &dir.path().join("ewt.conllu"),
+            ),
+            head(
+                &n.join("ud_english_atis/en_atis-ud-train.conllu"),
+                8,
+                &dir.path().join("atis.conllu"),
+            ),
+        ];
+        let dev = vec![head(
+            &n.join("ud_english_ewt/en_ewt-ud-dev.conllu"),
+            12,
+            &dir.path().join("dev.conllu"),
+        )];
+        Data {
+            _dir: dir,
+            encoder,
+            train,
+            dev,
+        }
+    })
+}
+
+fn train_into(out: &Path) -> Vec<corplex::syntax::accurate::train::EpochScores> {
+    let d = data();
+    train(&AccurateTrainConfig {
+        train: d.train.clone(),
+        dev: d.dev.clone(),
+        encoder: d.encoder.clone(),
+        out: out.to_path_buf(),
+        epochs: 2,
+        seed: 3,
+        max_sentences: None,
+        max_dev_sentences: None,
+        batch_size: 8,
+        max_pieces: 126,
+        lr_encoder: 1e-3,
+        lr_heads: 1e-2,
+        arc_dim: 16,
+        label_dim: 8,
+        dropout: 0.1,
+        pooling: Pooling::First,
+        checkpoint_every: 2,
+        resume: false,
+        cuda: false,
+        max_steps: None,
+    })
+    .unwrap()
+}
+
+/// A tiny model trained once per test process.
+fn tiny_model() -> &'static Path {
+    static M: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    &M.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("accurate");
+        let hist = train_into(&out);
+        assert_eq!(hist.len(), 2);
+        (dir, out)
+    })
+    .1
+}
+
+fn copy_model(to: &Path) -> PathBuf {
+    let dst = to.join("m");
+    std::fs::create_dir_all(&dst).unwrap();
+    for f in ["config.json", "model.safetensors", "tokenizer.json"] {
+        std::fs::copy(tiny_model().join(f), dst.join(f)).unwrap();
+    }
+    dst
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn eval_with(model: &Path) -> std::process::Output {
+    let dev = &data().dev[0];
+    corplex(&[
+        "syntax",
+        "eval",
+        "--json",
+        "--conllu",
+        dev.to_str().unwrap(),
+        "--syntax",
+        "accurate",
+        "--syntax-model",
+        model.to_str().unwrap(),
+    ])
+}
+
+#[test]
+fn training_is_reproducible_and_the_model_loads() {
+    let m = tiny_model();
+    let tmp = tempfile::tempdir().unwrap();
+    let again = tmp.path().join("again");
+    train_into(&again);
+    for f in ["config.json", "model.safetensors"] {
+        assert_eq!(
+            std::fs::read(m.join(f)).unwrap(),
+            std::fs::read(again.join(f)).unwrap(),
+            "{f} differs between two runs with the same seed"
+        );
+    }
+    let cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(m.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["format"], model::FORMAT);
+    // the Atis sentences have no XPOS: `_` is no XPOS class
+    assert!(!cfg["xpos"].as_array().unwrap().iter().any(|x| x == "_"));
+    assert!(cfg["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|x| x == "root"));
+    let o = eval_with(m);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["tokens"].as_u64().unwrap() > 100, "{v}");
+    for k in ["upos", "uas", "las"] {
+        let x = v[k].as_f64().unwrap();
+        assert!((0.0..=100.0).contains(&x), "{k} {x}");
+    }
+}
+
+#[test]
+fn accurate_parses_are_single_rooted_trees() {
+    let o = corplex(&[
+        "syntax",
+        "parse",
+        "--syntax",
+        "accurate",
+        "--syntax-model",
+        tiny_model().to_str().unwrap(),
+        nlp()
+            .join("ud_english_atis/en_atis-ud-test.conllu")
+            .to_str()
+            .unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sents = conllu::read(std::io::Cursor::new(o.stdout), Path::new("stdout")).unwrap();
+    assert!(sents.len() > 500);
+    for s in &sents {
+        let roots = s.words.iter().filter(|w| w.head == 0).count();
+        assert_eq!(roots, 1, "{:?}", s.text());
+        // every word reaches the root
+        let heads = s.head_indices();
+        for start in 0..heads.len() {
+            let (mut v, mut steps) = (start, 0);
+            while heads[v] != v {
+                v = heads[v];
+                steps += 1;
+                assert!(steps <= heads.len(), "cycle in {:?}", s.text());
+            }
+        }
+    }
+}
+
+#[test]
+fn syntax_is_recorded_in_metrics_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let f = common::write(
+        tmp.path(),
+        "c.txt",
+        b"pick up the red block.\nput it in the bowl on the left.\n",
+    );
+    let fast = analyze_json(&[f.to_str().unwrap()]);
+    assert_eq!(fast[0]["syntax"], "fast");
+    let acc = analyze_json(&[
+        f.to_str().unwrap(),
+        "--syntax",
+        "accurate",
+        "--syntax-model",
+        tiny_model().to_str().unwrap(),
+    ]);
+    assert_eq!(acc[0]["syntax"], "accurate");
+    assert!(acc[0]["depth_mean"].as_f64().unwrap() >= 1.0);
+    // without a syntax group there is no pipeline to name
+    let none = analyze_json(&[f.to_str().unwrap(), "--metrics", "readability"]);
+    assert!(none[0]["syntax"].is_null());
+}
+
+fn assert_exit2(o: &std::process::Output, needles: &[&str]) {
+    let e = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert_eq!(e.trim_end().lines().count(), 1, "one line: {e}");
+    for n in needles {
+        assert!(e.contains(n), "`{n}` not in: {e}");
+    }
+}
+
+#[test]
+fn a_missing_model_folder_or_file_is_exit_2_naming_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gone = tmp.path().join("nothing");
+    assert_exit2(&eval_with(&gone), &["nothing", "config.json"]);
+    for f in ["config.json", "model.safetensors", "tokenizer.json"] {
+        let m = copy_model(&tmp.path().join(f));
+        std::fs::remove_file(m.join(f)).unwrap();
+        assert_exit2(&eval_with(&m), &[f, "missing"]);
+    }
+    // analyze too, and --syntax-model needs --syntax accurate
+    let t = common::write(tmp.path(), "t.txt", b"go left.\n");
+    let o = corplex(&[
+        "analyze",
+        t.to_str().unwrap(),
+        "--syntax",
+        "accurate",
+        "--syntax-model",
+        gone.to_str().unwrap(),
+    ]);
+    assert_exit2(&o, &["nothing"]);
+    let o = corplex(&[
+        "analyze",
+        t.to_str().unwrap(),
+        "--syntax-model",
+        gone.to_str().unwrap(),
+    ]);
+    assert_exit2(&o, &["--syntax accurate"]);
+    let o = corplex(&["analyze", t.to_str().unwrap(), "--syntax", "precise"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+#[test]
+fn a_malformed_config_is_exit_2_naming_file_and_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = copy_model(tmp.path());
+    std::fs::write(
+        m.join("config.json"),
+        "{\n  \"format\": \"corplex-accurate-1\",\n  \"encoder\": [\n",
+    )
+    .unwrap();
+    assert_exit2(&eval_with(&m), &["config.json:"]);
+    let m2 = copy_model(&tmp.path().join("fmt"));
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(m2.join("config.json")).unwrap()).unwrap();
+    cfg["format"] = "something-else".into();
+    std::fs::write(m2.join("config.json"), cfg.to_string()).unwrap();
+    assert_exit2(
+        &eval_with(&m2),
+        &["config.json", "format", "corplex-accurate-1"],
+    );
+}
+
+#[test]
+fn weights_that_do_not_match_the_config_are_exit_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    // one UPOS tag more in the config than the weights have rows
+    let m = copy_model(&tmp.path().join("a"));
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(m.join("config.json")).unwrap()).unwrap();
+    let n = cfg["upos"].as_array().unwrap().len();
+    cfg["upos"].as_array_mut().unwrap().push("EXTRA".into());
+    std::fs::write(m.join("config.json"), cfg.to_string()).unwrap();
+    assert_exit2(
+        &eval_with(&m),
+        &[
+            "model.safetensors",
+            "heads.upos.weight",
+            &format!("[{n}, 32]"),
+            &format!("[{}, 32]", n + 1),
+        ],
+    );
+    // a wider arc MLP in the config
+    let m = copy_model(&tmp.path().join("b"));
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(m.join("config.json")).unwrap()).unwrap();
+    cfg["arc_dim"] = 17.into();
+    std::fs::write(m.join("config.json"), cfg.to_string()).unwrap();
+    assert_exit2(
+        &eval_with(&m),
+        &["model.safetensors", "heads.arc", "expects"],
+    );
+    // not a safetensors file at all
+    let m = copy_model(&tmp.path().join("c"));
+    std::fs::write(m.join("model.safetensors"), b"not weights").unwrap();
+    assert_exit2(
+        &eval_with(&m),
+        &["model.safetensors", "not a safetensors file"],
+    );
+    // f32 weights where f16 are expected
+    let m = copy_model(&tmp.path().join("d"));
+    let t = candle_core::safetensors::load(m.join("model.safetensors"), &Device::Cpu).unwrap();
+    let f32s: HashMap<String, Tensor> = t
+        .into_iter()
+        .map(|(k, v)| (k, v.to_dtype(candle_core::DType::F32).unwrap()))
+        .collect();
+    candle_core::safetensors::save(&f32s, m.join("model.safetensors")).unwrap();
+    assert_exit2(
+        &eval_with(&m),
+        &["model.safetensors", "F32", "expected F16"],
+    );
+}

@@ -115,6 +115,9 @@ pub struct TrainArgs {
     /// EWT alone they cost 0.08 dev UAS).
     #[arg(long)]
     pub parser_clusters: bool,
+    /// The accurate model's settings.
+    #[command(flatten)]
+    pub accurate: super::accurate::AccurateTrainArgs,
 }
 
 impl From<&TrainArgs> for TrainConfig {
@@ -160,6 +163,9 @@ pub struct EvalArgs {
     /// heads; `--out` writes the transformed sentences.
     #[arg(long)]
     pub command_form: bool,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
 }
 
 impl From<&EvalArgs> for EvalConfig {
@@ -169,6 +175,7 @@ impl From<&EvalArgs> for EvalConfig {
             models: a.models.clone(),
             out: a.out.clone(),
             command_form: a.command_form,
+            syntax: Default::default(),
         }
     }
 }
@@ -184,6 +191,9 @@ pub struct ParseArgs {
     /// Models folder.
     #[arg(long)]
     pub models: Option<PathBuf>,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
 }
 
 impl From<&ParseArgs> for ParseConfig {
@@ -192,6 +202,7 @@ impl From<&ParseArgs> for ParseConfig {
             specs: a.specs.clone(),
             out: a.out.clone(),
             models: a.models.clone(),
+            syntax: Default::default(),
         }
     }
 }
@@ -199,9 +210,12 @@ impl From<&ParseArgs> for ParseConfig {
 /// Run a `syntax` subcommand.
 pub fn run(cmd: &SyntaxCmd) -> Result<()> {
     match cmd {
+        SyntaxCmd::Train(a) if a.which == Which::Accurate => super::accurate::train(a),
         SyntaxCmd::Train(a) => commands::train(&a.into()),
         SyntaxCmd::Eval(a) => {
-            let s = commands::eval(&a.into())?;
+            let mut c = EvalConfig::from(a);
+            c.syntax = a.syntax.choice("perceptron")?;
+            let s = commands::eval(&c)?;
             if a.json {
                 println!(
                     "{}",
@@ -213,7 +227,11 @@ pub fn run(cmd: &SyntaxCmd) -> Result<()> {
             }
             Ok(())
         }
-        SyntaxCmd::Parse(a) => commands::parse(&a.into()),
+        SyntaxCmd::Parse(a) => {
+            let mut c = ParseConfig::from(a);
+            c.syntax = a.syntax.choice("perceptron")?;
+            commands::parse(&c)
+        }
         SyntaxCmd::Clusters(a) => commands::induce_clusters(&a.into()),
     }
 }

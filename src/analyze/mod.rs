@@ -11,11 +11,13 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 pub mod output;
+pub mod shard;
 
 use crate::corpus::{self, CorpusSpec, Item, ReadOptions, ReadReport};
 use crate::doc::Doc;
 use crate::error::{Error, Location, Result};
 use crate::metrics::entropy::{Base, Norm};
+use crate::metrics::extended::ExtOptions;
 use crate::metrics::items::{ItemStats, ItemTable};
 use crate::metrics::{Accumulator, Context, Groups, Summary};
 use crate::syntax::tree::TreeStyle;
@@ -37,6 +39,8 @@ pub struct Settings {
     pub vocabulary: bool,
     /// Which syntax pipeline tags and parses (when a group needs syntax).
     pub pipeline: PipelineChoice,
+    /// Options of the appended metric groups.
+    pub extended: ExtOptions,
 }
 
 impl Settings {
@@ -55,6 +59,7 @@ impl Settings {
             entropy_base: self.entropy_base,
             entropy_norm: self.entropy_norm,
             vocabulary: self.vocabulary,
+            extended: self.extended,
         })
     }
 }
@@ -123,18 +128,22 @@ fn add_doc_item(acc: &mut Accumulator, doc: &mut Doc, cx: &Context) -> Result<It
 }
 
 /// Analyse documents already in memory (library use): tokenize, tag and
-/// parse when the context has a pipeline, and accumulate.
-pub fn accumulate<I: IntoParallelIterator<Item = String>>(
-    texts: I,
-    cx: &Context,
-) -> Result<Accumulator> {
+/// parse when the context has a pipeline, and accumulate (items keep their
+/// order for the order-dependent measures).
+pub fn accumulate<I>(texts: I, cx: &Context) -> Result<Accumulator>
+where
+    I: IntoParallelIterator<Item = String>,
+    I::Iter: IndexedParallelIterator,
+{
     texts
         .into_par_iter()
+        .enumerate()
         .try_fold(
             || (Accumulator::default(), Doc::default()),
-            |(mut acc, mut doc), text| {
+            |(mut acc, mut doc), (i, text)| {
                 // one Doc per worker split, its buffers reused item after item
                 doc.reset(text);
+                acc.key = i as u64;
                 add_doc(&mut acc, &mut doc, cx)?;
                 Ok((acc, doc))
             },
@@ -177,7 +186,7 @@ pub fn analyze_spec(
     settings: &Settings,
     quiet: bool,
 ) -> Result<CorpusResult> {
-    run_spec(spec, opts, settings, quiet, None)
+    run_spec(spec, opts, settings, quiet, None, None)
 }
 
 /// [`analyze_spec`], also keeping every item's own contribution to the
@@ -189,7 +198,7 @@ pub fn analyze_spec_items(
     quiet: bool,
 ) -> Result<(CorpusResult, ItemTable)> {
     let mut table = ItemTable::default();
-    let r = run_spec(spec, opts, settings, quiet, Some(&mut table))?;
+    let r = run_spec(spec, opts, settings, quiet, Some(&mut table), None)?;
     Ok((r, table))
 }
 
@@ -219,6 +228,7 @@ fn run_spec(
     settings: &Settings,
     quiet: bool,
     table: Option<&mut ItemTable>,
+    shard: Option<shard::Shard>,
 ) -> Result<CorpusResult> {
     let cx = settings.context()?;
     let counter = Arc::new(AtomicU64::new(0));
@@ -269,6 +279,8 @@ fn run_spec(
         // a panic in the analysis must not abort the process (rayon
         // aborts on a panicking spawned task): it becomes an error
         let mut stats = Vec::new();
+        // position keys of this chunk's items sort after earlier chunks'
+        acc.key = (index as u64) << 32;
         let outcome = catch_panic(|| {
             let mut doc = Doc::default();
             for text in work.texts() {
@@ -316,8 +328,14 @@ fn run_spec(
         collect(in_flight, MAX_IN_FLIGHT);
         pb.set_message(format!("{items} items"));
     };
+    // items the reader yielded, the shard's and the others' (shard::Shard)
+    let mut position = 0u64;
     let report: ReadReport =
         corpus::read_spec(spec, opts, Some(counter.clone()), &mut |item: Item| {
+            position += 1;
+            if shard.is_some_and(|s| !s.takes(position - 1)) {
+                return Ok(());
+            }
             chunk.push(item.text);
             if chunk.ends.len() >= CHUNK_ITEMS || chunk.buf.len() >= CHUNK_BYTES {
                 submit(&mut chunk, &mut in_flight, &mut items, false);
@@ -343,7 +361,8 @@ fn run_spec(
     if let Some(e) = failed.lock().ok().and_then(|mut f| f.take()) {
         return Err(e);
     }
-    if total.items == 0 {
+    // an empty shard is fine, an empty corpus is not
+    if position == 0 {
         let loc = Location::file(&spec.paths[0]).with_field(spec.field.as_deref());
         let why = if report.skipped > 0 {
             format!(

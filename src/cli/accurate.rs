@@ -2,7 +2,7 @@
 //! runs syntax flattens [`SyntaxArgs`]), and the flags of `corplex syntax
 //! train accurate` ([`AccurateTrainArgs`]).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::Args;
 
@@ -81,15 +81,6 @@ pub struct AccurateTrainArgs {
     pub cuda: bool,
 }
 
-/// Files joined by commas.
-fn split(p: &Path) -> Vec<PathBuf> {
-    p.to_string_lossy()
-        .split(',')
-        .filter(|s| !s.is_empty())
-        .map(PathBuf::from)
-        .collect()
-}
-
 /// Run `corplex syntax train accurate`.
 pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
     #[cfg(feature = "transformer")]
@@ -101,8 +92,8 @@ pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
             crate::error::Error::Usage("syntax train accurate: give --encoder DIR".into())
         })?;
         train(&AccurateTrainConfig {
-            train: split(&t.train),
-            dev: split(&t.dev),
+            train: t.train.clone(),
+            dev: t.dev.clone(),
             encoder,
             out: t.out.clone(),
             epochs: t.epochs,

@@ -6,10 +6,12 @@ use std::path::PathBuf;
 use clap::{Args, Subcommand};
 
 use super::{choice, set_threads};
-use crate::analyze::{analyze_spec, output, CorpusResult, Settings};
+use crate::analyze::shard::{analyze_shard, Shard};
+use crate::analyze::{output, CorpusResult, Settings};
 use crate::corpus::{CorpusSpec, Format, Per, ReadOptions, Role, StepsText};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::metrics::entropy::{Base, Norm};
+use crate::metrics::extended::ExtOptions;
 use crate::metrics::Groups;
 use crate::syntax::tree::TreeStyle;
 
@@ -77,9 +79,21 @@ pub struct AnalyzeArgs {
     /// Write metrics.csv, metrics.json and metrics.md into this folder.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Metric groups: readability, types, lengths, syntax, entropy (comma list; default all).
+    /// Metric groups (comma list): readability, types, lengths, syntax,
+    /// entropy, `all` (those five, the default); appended groups:
+    /// readability_all, lexdiv, diversity, `extended` (those three).
     #[arg(long, default_value = "all", value_name = "LIST")]
     pub metrics: String,
+    /// `types_at_n` (lexdiv): expected word types in a random sample of N tokens.
+    #[arg(long, default_value_t = 1000, value_name = "N")]
+    pub types_at: u64,
+    /// Pairwise measures (diversity's homogenization) are exact up to N
+    /// items and use a seeded sample of N items above.
+    #[arg(long, default_value_t = 500, value_name = "N")]
+    pub pairs_max: usize,
+    /// Seed of the samples the appended groups draw.
+    #[arg(long, default_value_t = 42, value_name = "S")]
+    pub sample_seed: u64,
     /// Tree style for depth: `spacy` (function heads, comparable with published tables) or `ud`.
     #[arg(long, value_parser = choice::<TreeStyle>(TreeStyle::NAMES), default_value_t = TreeStyle::Spacy)]
     pub tree_style: TreeStyle,
@@ -105,6 +119,12 @@ pub struct AnalyzeArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Analyse only shard I of N (0 <= I < N): item k of the reader is in shard k % N.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
+    /// Write the corpus's profile (for `corplex merge`) to FILE; one SPEC only.
+    #[arg(long, value_name = "FILE")]
+    pub profile_out: Option<PathBuf>,
     /// Reader options.
     #[command(flatten)]
     pub read: ReadArgs,
@@ -118,14 +138,27 @@ impl AnalyzeArgs {
             tree_style: self.tree_style,
             entropy_base: self.entropy_base,
             entropy_norm: self.entropy_norm,
-            vocabulary: false,
+            vocabulary: self.profile_out.is_some(),
             pipeline: self.syntax.choice(&self.tagger)?,
+            extended: ExtOptions {
+                types_at: self.types_at,
+                pairs_max: self.pairs_max,
+                seed: self.sample_seed,
+            },
         })
     }
 }
 
-/// Analyze the corpora of `analyze` and return the per-corpus results.
+/// Analyze the corpora of `analyze` (the `--shard` of each) and return the
+/// per-corpus results; with `--profile-out` and one SPEC, also write its
+/// profile.
 pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
+    if args.profile_out.is_some() && args.specs.len() != 1 {
+        return Err(Error::Usage(format!(
+            "--profile-out writes one corpus's profile: give one SPEC, not {}",
+            args.specs.len()
+        )));
+    }
     let settings = args.settings()?;
     let opts = args.read.options()?;
     let specs: Vec<CorpusSpec> = args
@@ -133,13 +166,19 @@ pub fn analyze(args: &AnalyzeArgs) -> Result<Vec<CorpusResult>> {
         .iter()
         .map(|s| s.parse())
         .collect::<Result<_>>()?;
-    specs
+    let results = specs
         .iter()
-        .map(|s| analyze_spec(s, &opts, &settings, args.quiet))
-        .collect()
+        .map(|s| analyze_shard(s, &opts, &settings, args.shard, args.quiet))
+        .collect::<Result<Vec<_>>>()?;
+    if let (Some(path), [spec], [result]) = (&args.profile_out, &specs[..], &results[..]) {
+        let p = crate::report::shards::profile_of(result, spec, &opts, &settings, args.shard)?;
+        crate::io::write_atomic(path, p.to_json().as_bytes())?;
+    }
+    Ok(results)
 }
 
-/// Run `corplex analyze`: the table (or JSON) on stdout, the files in `--out`.
+/// Run `corplex analyze`: the table (or JSON) on stdout, the files in `--out`
+/// (and the profile in `--profile-out`).
 pub fn run(args: &AnalyzeArgs) -> Result<()> {
     set_threads(args.threads);
     let results = analyze(args)?;

@@ -388,9 +388,9 @@ pub fn train(args: &TrainConfig) -> Result<()> {
 pub struct EvalScores {
     /// UPOS accuracy.
     pub upos: f64,
-    /// XPOS accuracy over the words with a gold XPOS (NaN, `null` in
-    /// JSON, when none has one, as in UD English-Atis).
-    pub xpos: f64,
+    /// XPOS accuracy over the words with a gold XPOS; none (`null` in
+    /// JSON) when no word has one, as in UD English-Atis.
+    pub xpos: Option<f64>,
     /// Unlabeled attachment score, punctuation included.
     pub uas: f64,
     /// Labeled attachment score (universal relation), punctuation included.
@@ -507,11 +507,7 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores,
     let nx = sum(3);
     let scores = EvalScores {
         upos: pct(1),
-        xpos: if nx == 0 {
-            f64::NAN
-        } else {
-            100.0 * sum(2) as f64 / nx as f64
-        },
+        xpos: (nx > 0).then(|| 100.0 * sum(2) as f64 / nx as f64),
         uas: pct(4),
         las: pct(5),
         tokens: n,

@@ -9,6 +9,8 @@ use crate::error::Result;
 use crate::syntax::commands::{self, ClustersConfig, EvalConfig, ParseConfig, TrainConfig, Which};
 
 /// `corplex syntax ...`
+// parsed once per process: the size of the `Train` variant does not matter
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum SyntaxCmd {
     /// Train the tagger or the parser on CoNLL-U.

@@ -447,11 +447,10 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
         let t_epoch = Instant::now();
         let cpu0 = cpu_seconds();
         let mut sents_done = 0usize;
-        for bi in state.batch..batches.len() {
+        for (bi, ids) in batches.iter().enumerate().skip(state.batch) {
             if state.step >= total {
                 break;
             }
-            let ids = &batches[bi];
             let exs: Vec<&Example> = ids.iter().map(|&i| &examples[i]).collect();
             let net = Biaffine::from_tensors(
                 config.clone(),
@@ -521,7 +520,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
             state.batch = bi + 1;
             state.loss_sum += lv;
             sents_done += exs.len();
-            if s % 20 == 0 || s == 1 {
+            if s.is_multiple_of(20) || s == 1 {
                 let el = t_epoch.elapsed().as_secs_f64();
                 eprintln!(
                     "step {s:>6}/{total}  epoch {}  loss {lv:.4}  lr× {f:.3}  {:.2} sentences/s",
@@ -529,7 +528,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
                     sents_done as f64 / el
                 );
             }
-            if s % a.checkpoint_every == 0 {
+            if s.is_multiple_of(a.checkpoint_every) {
                 checkpoint(&ck_dir, &p, &state)?;
             }
         }

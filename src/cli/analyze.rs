@@ -113,6 +113,9 @@ pub struct AnalyzeArgs {
     /// Face BERT token-classification folder with PTB tag labels).
     #[arg(long, default_value = "perceptron", value_name = "T")]
     pub tagger: String,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -143,7 +146,7 @@ impl AnalyzeArgs {
             entropy_base: self.entropy_base,
             entropy_norm: self.entropy_norm,
             vocabulary: self.profile_out.is_some(),
-            pipeline: self.tagger.parse()?,
+            pipeline: self.syntax.choice(&self.tagger)?,
             extended: ExtOptions {
                 types_at: self.types_at,
                 pairs_max: self.pairs_max,

@@ -4,6 +4,7 @@
 //!
 //! - `mod.rs`: [`Cli`], [`Command`], the dispatch [`run`], [`set_threads`]
 //!   and [`choice`] (a library enum's names as possible values);
+//! - [`accurate`] for `--syntax` and `syntax train accurate`'s flags;
 //! - [`analyze`] for `analyze`, the reader flags and `syllables`;
 //! - [`merge`] for `merge` (shard profiles into `analyze`'s output);
 //! - [`syntax`] for `syntax train|eval|parse|clusters`;
@@ -14,6 +15,7 @@
 //! - `world` for `world generate` and `evaluate` (`planning`);
 //! - `serve` for `serve` and `serve-bench` (`planning`).
 
+pub mod accurate;
 pub mod analyze;
 pub mod bench;
 #[cfg(feature = "planning")]

@@ -9,6 +9,8 @@ use crate::error::Result;
 use crate::syntax::commands::{self, ClustersConfig, EvalConfig, ParseConfig, TrainConfig, Which};
 
 /// `corplex syntax ...`
+// parsed once per process: the size of the `Train` variant does not matter
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum SyntaxCmd {
     /// Train the tagger or the parser on CoNLL-U.
@@ -66,12 +68,24 @@ pub struct TrainArgs {
     /// tagger or parser.
     #[arg(value_parser = choice::<Which>(Which::NAMES))]
     pub which: Which,
-    /// Training CoNLL-U.
+    /// Training CoNLL-U (repeatable, or a comma list): the files make one
+    /// training set. A file with no XPOS at all (UD English-Atis) gets
+    /// PTB tags derived from UPOS, FEATS, form and relation as the other
+    /// training files use them; words where that is ambiguous keep `_`
+    /// and teach the tagger their UPOS only.
+    #[arg(long, required = true, value_delimiter = ',')]
+    pub train: Vec<PathBuf>,
+    /// Development CoNLL-U (repeatable, or a comma list), one dev set
+    /// scored after every epoch; the best epoch is kept.
+    #[arg(long, required = true, value_delimiter = ',')]
+    pub dev: Vec<PathBuf>,
+    /// Also train on a command-form copy of every training sentence that
+    /// has an uppercase letter or sentence-final punctuation: all forms
+    /// lowercased, and the trailing PUNCT words that head no word removed
+    /// (the transform of `syntax eval --command-form`). Parser: a copy is
+    /// jackknife-tagged by the fold that never saw its original.
     #[arg(long)]
-    pub train: PathBuf,
-    /// Development CoNLL-U (scored after every epoch; the best epoch is kept).
-    #[arg(long)]
-    pub dev: PathBuf,
+    pub command_form_copies: bool,
     /// Output model file.
     #[arg(long)]
     pub out: PathBuf,
@@ -103,6 +117,9 @@ pub struct TrainArgs {
     /// EWT alone they cost 0.08 dev UAS).
     #[arg(long)]
     pub parser_clusters: bool,
+    /// The accurate model's settings.
+    #[command(flatten)]
+    pub accurate: super::accurate::AccurateTrainArgs,
 }
 
 impl From<&TrainArgs> for TrainConfig {
@@ -111,6 +128,7 @@ impl From<&TrainArgs> for TrainConfig {
             which: a.which,
             train: a.train.clone(),
             dev: a.dev.clone(),
+            command_form_copies: a.command_form_copies,
             out: a.out.clone(),
             epochs: a.epochs,
             seed: a.seed,
@@ -140,6 +158,16 @@ pub struct EvalArgs {
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Score the sentences in command form, as robot commands are written:
+    /// every FORM lowercased, and, from the end of each sentence, every
+    /// word whose UPOS is PUNCT and that heads no word removed (the first
+    /// word always stays). The other words keep their ids, tags and
+    /// heads; `--out` writes the transformed sentences.
+    #[arg(long)]
+    pub command_form: bool,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
 }
 
 impl From<&EvalArgs> for EvalConfig {
@@ -148,6 +176,8 @@ impl From<&EvalArgs> for EvalConfig {
             conllu: a.conllu.clone(),
             models: a.models.clone(),
             out: a.out.clone(),
+            command_form: a.command_form,
+            syntax: Default::default(),
         }
     }
 }
@@ -163,6 +193,9 @@ pub struct ParseArgs {
     /// Models folder.
     #[arg(long)]
     pub models: Option<PathBuf>,
+    /// Syntax pipeline.
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
 }
 
 impl From<&ParseArgs> for ParseConfig {
@@ -171,6 +204,7 @@ impl From<&ParseArgs> for ParseConfig {
             specs: a.specs.clone(),
             out: a.out.clone(),
             models: a.models.clone(),
+            syntax: Default::default(),
         }
     }
 }
@@ -178,21 +212,32 @@ impl From<&ParseArgs> for ParseConfig {
 /// Run a `syntax` subcommand.
 pub fn run(cmd: &SyntaxCmd) -> Result<()> {
     match cmd {
+        SyntaxCmd::Train(a) if a.which == Which::Accurate => super::accurate::train(a),
         SyntaxCmd::Train(a) => commands::train(&a.into()),
         SyntaxCmd::Eval(a) => {
-            let s = commands::eval(&a.into())?;
+            let mut c = EvalConfig::from(a);
+            c.syntax = a.syntax.choice("perceptron")?;
+            let s = commands::eval(&c)?;
             if a.json {
                 println!(
                     "{}",
                     serde_json::to_string_pretty(&s).expect("serializable")
                 );
             } else {
-                println!("UPOS {:.2}  XPOS {:.2}  UAS {:.2}  LAS {:.2}  tokens {}  tokens/s {:.0}  (models loaded in {:.0} ms)", s.upos, s.xpos, s.uas, s.las, s.tokens, s.tokens_per_sec, s.load_seconds * 1000.0);
+                let xpos = match s.xpos {
+                    Some(x) => format!("{x:.2}"),
+                    None => "- (no gold XPOS)".to_string(),
+                };
+                println!("UPOS {:.2}  XPOS {xpos}  UAS {:.2}  LAS {:.2}  tokens {}  tokens/s {:.0}  (models loaded in {:.0} ms)", s.upos, s.uas, s.las, s.tokens, s.tokens_per_sec, s.load_seconds * 1000.0);
                 println!("depth (mean nodes per sentence): gold ud {:.3}  parsed ud {:.3}  gold spacy-style {:.3}  parsed spacy-style {:.3}", s.depth_gold_ud, s.depth_parsed_ud, s.depth_gold_spacy, s.depth_parsed_spacy);
             }
             Ok(())
         }
-        SyntaxCmd::Parse(a) => commands::parse(&a.into()),
+        SyntaxCmd::Parse(a) => {
+            let mut c = ParseConfig::from(a);
+            c.syntax = a.syntax.choice("perceptron")?;
+            commands::parse(&c)
+        }
         SyntaxCmd::Clusters(a) => commands::induce_clusters(&a.into()),
     }
 }

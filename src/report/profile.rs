@@ -145,6 +145,7 @@ pub fn tagger_key(p: &PipelineChoice) -> String {
     match p {
         PipelineChoice::Perceptron => perceptron(),
         PipelineChoice::Bert(dir) => format!("bert:{}", dir.display()),
+        PipelineChoice::Accurate(dir) => format!("accurate:{}", dir.display()),
     }
 }
 
@@ -550,6 +551,14 @@ impl Profile {
             entropy_ad: entropy.then(|| e.entropy(2, base, norm)),
             depth_hist: syntax.then(|| self.depth_hist.clone()),
             extended: Default::default(),
+            // the pipeline, from the profile's tagger key
+            syntax: (syntax || entropy).then(|| {
+                if self.tagger.starts_with("accurate:") {
+                    "accurate".to_string()
+                } else {
+                    "fast".to_string()
+                }
+            }),
         }
     }
 

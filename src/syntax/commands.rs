@@ -13,7 +13,9 @@ use crate::corpus::{self, CorpusSpec, Item};
 use crate::doc::Doc;
 use crate::error::{Error, Result};
 use crate::syntax::clusters::{self, Clusters};
+use crate::syntax::command_form::{self, command_form};
 use crate::syntax::conllu::{self, Sentence};
+use crate::syntax::xpos::{self, XposMap};
 use crate::syntax::{models_dir, save, Parser, Pipeline, Tagger};
 
 /// What `corplex syntax clusters` induces word classes from, and how many.
@@ -42,11 +44,14 @@ pub enum Which {
     Tagger,
     /// The dependency parser.
     Parser,
+    /// The transformer tagger and biaffine parser (`--syntax accurate`).
+    Accurate,
 }
 
 crate::named::command_names!(Which, "model", {
     Tagger => "tagger", "The POS tagger",
     Parser => "parser", "The dependency parser",
+    Accurate => "accurate", "The MiniLM tagger and biaffine parser of --syntax accurate",
 });
 
 /// What `corplex syntax train` trains, on which data, with which settings.
@@ -54,10 +59,15 @@ crate::named::command_names!(Which, "model", {
 pub struct TrainConfig {
     /// tagger or parser.
     pub which: Which,
-    /// Training CoNLL-U.
-    pub train: PathBuf,
-    /// Development CoNLL-U (scored after every epoch; the best epoch is kept).
-    pub dev: PathBuf,
+    /// Training CoNLL-U files, read in order into one training set. Files
+    /// without XPOS get derived tags ([`crate::syntax::xpos`]).
+    pub train: Vec<PathBuf>,
+    /// Development CoNLL-U files, one dev set (scored after every epoch;
+    /// the best epoch is kept).
+    pub dev: Vec<PathBuf>,
+    /// Also train on a command-form copy ([`command_form`]) of every
+    /// training sentence that the transform changes.
+    pub command_form_copies: bool,
     /// Output model file.
     pub out: PathBuf,
     /// Epochs.
@@ -92,6 +102,11 @@ pub struct EvalConfig {
     /// Also write the predictions as CoNLL-U: the gold file with UPOS,
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
     pub out: Option<PathBuf>,
+    /// Score the treebank in command form ([`command_form`]): forms
+    /// lowercased, sentence-final punctuation that heads nothing removed.
+    pub command_form: bool,
+    /// Which syntax pipeline (`--syntax`).
+    pub syntax: crate::syntax::PipelineChoice,
 }
 
 /// What `corplex syntax parse` reads and where it writes.
@@ -103,6 +118,8 @@ pub struct ParseConfig {
     pub out: Option<PathBuf>,
     /// Models folder.
     pub models: Option<PathBuf>,
+    /// Which syntax pipeline (`--syntax`).
+    pub syntax: crate::syntax::PipelineChoice,
 }
 
 fn bar(len: u64, msg: &str) -> ProgressBar {
@@ -120,6 +137,7 @@ fn bar(len: u64, msg: &str) -> ProgressBar {
 /// the parser trains on tags as noisy as those it will see.
 fn jackknife_tags(
     train: &[Sentence],
+    fold_key: &[usize],
     clusters: &Clusters,
     folds: usize,
     epochs: usize,
@@ -134,10 +152,12 @@ fn jackknife_tags(
         let rest: Vec<Sentence> = train
             .iter()
             .enumerate()
-            .filter(|(i, _)| i % folds != k)
+            .filter(|(i, _)| fold_key[*i] % folds != k)
             .map(|(_, s)| s.clone())
             .collect();
-        let held: Vec<usize> = (0..train.len()).filter(|i| i % folds == k).collect();
+        let held: Vec<usize> = (0..train.len())
+            .filter(|&i| fold_key[i] % folds == k)
+            .collect();
         let (t, _) = Tagger::train(
             &rest,
             &[],
@@ -169,6 +189,60 @@ fn jackknife_tags(
     Ok(tags)
 }
 
+/// Read the training and dev files of `args`: XPOS derived for the files
+/// that have none (learned from the training files that have it), then
+/// the command-form copies. Also returns each training sentence's
+/// jackknife fold key: its index, or its original's for a copy (a copy
+/// is tagged by the fold that never saw its original).
+fn read_training(args: &TrainConfig) -> Result<(Vec<Sentence>, Vec<usize>, Vec<Sentence>)> {
+    if args.train.is_empty() || args.dev.is_empty() {
+        return Err(Error::Usage(
+            "give at least one --train and one --dev file".into(),
+        ));
+    }
+    fn read(paths: &[PathBuf]) -> Result<Vec<(&PathBuf, Vec<Sentence>)>> {
+        paths
+            .iter()
+            .map(|p| Ok((p, conllu::read_file(p)?)))
+            .collect()
+    }
+    let mut train = read(&args.train)?;
+    let mut dev = read(&args.dev)?;
+    let map = XposMap::learn(
+        train
+            .iter()
+            .filter(|(_, s)| !xpos::lacks_xpos(s))
+            .flat_map(|(_, s)| s),
+    );
+    for (p, sents) in train.iter_mut().chain(dev.iter_mut()) {
+        if xpos::lacks_xpos(sents) {
+            let n = map.apply(sents);
+            let words: usize = sents.iter().map(|s| s.words.len()).sum();
+            eprintln!(
+                "corplex: {} has no XPOS: derived for {n} of {words} words, the rest left unknown",
+                p.display()
+            );
+        }
+    }
+    let mut train: Vec<Sentence> = train.into_iter().flat_map(|(_, s)| s).collect();
+    let mut fold_key: Vec<usize> = (0..train.len()).collect();
+    if args.command_form_copies {
+        let copies: Vec<(usize, Sentence)> = train
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| command_form::changes(s))
+            .map(|(i, s)| (i, command_form(s)))
+            .collect();
+        eprintln!("corplex: {} command-form copies", copies.len());
+        for (i, s) in copies {
+            fold_key.push(i);
+            train.push(s);
+        }
+    }
+    let dev = dev.into_iter().flat_map(|(_, s)| s).collect();
+    Ok((train, fold_key, dev))
+}
+
 /// Train the tagger or the parser and save the best epoch
 /// (`corplex syntax train`).
 pub fn train(args: &TrainConfig) -> Result<()> {
@@ -176,11 +250,15 @@ pub fn train(args: &TrainConfig) -> Result<()> {
     if args.epochs == 0 {
         return Err(Error::Usage("--epochs must be at least 1".into()));
     }
+    if args.which == Which::Accurate {
+        return Err(Error::Usage(
+            "the accurate model trains with crate::syntax::accurate::train::train".into(),
+        ));
+    }
     if args.which == Which::Parser && args.folds > 1 && args.fold_epochs == 0 {
         return Err(Error::Usage("--fold-epochs must be at least 1".into()));
     }
-    let train = conllu::read_file(&args.train)?;
-    let dev = conllu::read_file(&args.dev)?;
+    let (train, fold_key, dev) = read_training(args)?;
     eprintln!(
         "corplex: {} training and {} dev sentences",
         train.len(),
@@ -193,6 +271,8 @@ pub fn train(args: &TrainConfig) -> Result<()> {
     let pb = bar(args.epochs as u64, "epochs");
     let t0 = Instant::now();
     match args.which {
+        // refused above
+        Which::Accurate => {}
         Which::Tagger => {
             let (t, hist) = Tagger::train(
                 &train,
@@ -240,8 +320,14 @@ pub fn train(args: &TrainConfig) -> Result<()> {
             };
             let mut train = train;
             if args.folds > 1 {
-                let tags =
-                    jackknife_tags(&train, &clusters, args.folds, args.fold_epochs, args.seed)?;
+                let tags = jackknife_tags(
+                    &train,
+                    &fold_key,
+                    &clusters,
+                    args.folds,
+                    args.fold_epochs,
+                    args.seed,
+                )?;
                 for (s, t) in train.iter_mut().zip(tags) {
                     for (w, x) in s.words.iter_mut().zip(t) {
                         w.xpos = x;
@@ -302,8 +388,9 @@ pub fn train(args: &TrainConfig) -> Result<()> {
 pub struct EvalScores {
     /// UPOS accuracy.
     pub upos: f64,
-    /// XPOS accuracy.
-    pub xpos: f64,
+    /// XPOS accuracy over the words with a gold XPOS; none (`null` in
+    /// JSON) when no word has one, as in UD English-Atis.
+    pub xpos: Option<f64>,
     /// Unlabeled attachment score, punctuation included.
     pub uas: f64,
     /// Labeled attachment score (universal relation), punctuation included.
@@ -325,8 +412,8 @@ pub struct EvalScores {
 }
 
 /// Tag and parse gold-tokenized sentences and score them.
-pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> EvalScores {
-    evaluate_with(pipe, sents).0
+pub fn evaluate(pipe: &Pipeline, sents: &[Sentence]) -> Result<EvalScores> {
+    Ok(evaluate_with(pipe, sents)?.0)
 }
 
 /// Tag classes and parse of each sentence.
@@ -358,19 +445,14 @@ pub fn predicted(pipe: &Pipeline, sents: &[Sentence], parsed: &Predictions) -> V
 }
 
 /// [`evaluate`], also returning the tags and parses.
-pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predictions) {
+pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores, Predictions)> {
     use crate::syntax::tree::{to_spacy, tree_depth};
     let t0 = Instant::now();
-    let parsed: Predictions = sents
-        .par_iter()
-        .map(|s| {
-            let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
-            let tags = pipe.tagger.tag(&words);
-            let xpos: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
-            let p = pipe.parser.parse(&words, &xpos);
-            (tags, p)
-        })
+    let words: Vec<Vec<&str>> = sents
+        .iter()
+        .map(|s| s.words.iter().map(|w| w.form.as_str()).collect())
         .collect();
+    let parsed: Predictions = pipe.predict(&words)?;
     let secs = t0.elapsed().as_secs_f64();
     let mut depth = [0f64; 4];
     for (s, (tags, p)) in sents.iter().zip(&parsed) {
@@ -393,16 +475,19 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predic
         depth[3] += tree_depth(&to_spacy(&p.heads, &plab, &px)) as f64;
     }
     let ns = sents.len().max(1) as f64;
-    let results: Vec<(usize, usize, usize, usize, usize)> = sents
+    let results: Vec<[usize; 6]> = sents
         .iter()
         .zip(&parsed)
         .map(|(s, (tags, p))| {
             let xpos: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
             let gold = s.head_indices();
-            let (mut u, mut x, mut ua, mut la) = (0, 0, 0, 0);
+            let (mut u, mut x, mut nx, mut ua, mut la) = (0, 0, 0, 0, 0);
             for (i, w) in s.words.iter().enumerate() {
                 u += (pipe.tagger.upos(tags[i]) == w.upos) as usize;
-                x += (xpos[i] == w.xpos) as usize;
+                if !xpos::unknown(&w.xpos) {
+                    nx += 1;
+                    x += (xpos[i] == w.xpos) as usize;
+                }
                 if p.heads[i] == gold[i] {
                     ua += 1;
                     let pl = if p.heads[i] == i {
@@ -413,18 +498,18 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predic
                     la += (pl.split(':').next() == w.deprel.split(':').next()) as usize;
                 }
             }
-            (s.words.len(), u, x, ua, la)
+            [s.words.len(), u, x, nx, ua, la]
         })
         .collect();
-    let n: usize = results.iter().map(|r| r.0).sum();
-    let pct = |k: fn(&(usize, usize, usize, usize, usize)) -> usize| {
-        100.0 * results.iter().map(k).sum::<usize>() as f64 / n.max(1) as f64
-    };
+    let sum = |k: usize| results.iter().map(|r| r[k]).sum::<usize>();
+    let n = sum(0);
+    let pct = |k: usize| 100.0 * sum(k) as f64 / n.max(1) as f64;
+    let nx = sum(3);
     let scores = EvalScores {
-        upos: pct(|r| r.1),
-        xpos: pct(|r| r.2),
-        uas: pct(|r| r.3),
-        las: pct(|r| r.4),
+        upos: pct(1),
+        xpos: (nx > 0).then(|| 100.0 * sum(2) as f64 / nx as f64),
+        uas: pct(4),
+        las: pct(5),
         tokens: n,
         tokens_per_sec: n as f64 / secs,
         load_seconds: 0.0,
@@ -433,12 +518,31 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> (EvalScores, Predic
         depth_gold_spacy: depth[2] / ns,
         depth_parsed_spacy: depth[3] / ns,
     };
-    (scores, parsed)
+    Ok((scores, parsed))
 }
 
-fn load_pipeline(dir: Option<&Path>) -> Result<(Pipeline, f64)> {
+fn load_pipeline(
+    dir: Option<&Path>,
+    choice: &crate::syntax::PipelineChoice,
+) -> Result<(Pipeline, f64)> {
     let t0 = Instant::now();
     let p = Pipeline::load(&dir.map(Path::to_path_buf).unwrap_or_else(models_dir))?;
+    let p = match choice {
+        #[cfg(feature = "transformer")]
+        crate::syntax::PipelineChoice::Accurate(d) => {
+            crate::syntax::accurate::Mapped::attach(p, d)?
+        }
+        #[cfg(feature = "transformer")]
+        crate::syntax::PipelineChoice::Bert(d) => p.with_bert(d)?,
+        crate::syntax::PipelineChoice::Perceptron => p,
+        #[cfg(not(feature = "transformer"))]
+        other => {
+            return Err(Error::Usage(format!(
+                "--syntax {}: this build has no `transformer` feature",
+                other.syntax_name()
+            )))
+        }
+    };
     Ok((p, t0.elapsed().as_secs_f64()))
 }
 
@@ -458,7 +562,7 @@ fn read_texts(specs: &[String]) -> Result<Vec<String>> {
 /// Tag and parse text into CoNLL-U, to `out` or stdout
 /// (`corplex syntax parse`).
 pub fn parse(args: &ParseConfig) -> Result<()> {
-    let (pipe, _) = load_pipeline(args.models.as_deref())?;
+    let (pipe, _) = load_pipeline(args.models.as_deref(), &args.syntax)?;
     let mut texts: Vec<String> = Vec::new();
     if args.specs.is_empty() {
         for line in std::io::stdin().lock().lines() {
@@ -498,9 +602,12 @@ pub fn parse(args: &ParseConfig) -> Result<()> {
 /// Tag and parse gold-tokenized CoNLL-U and score it; with `out`, also
 /// write the predictions (`corplex syntax eval`).
 pub fn eval(a: &EvalConfig) -> Result<EvalScores> {
-    let (pipe, load_s) = load_pipeline(a.models.as_deref())?;
-    let sents = conllu::read_file(&a.conllu)?;
-    let (mut s, parsed) = evaluate_with(&pipe, &sents);
+    let (pipe, load_s) = load_pipeline(a.models.as_deref(), &a.syntax)?;
+    let mut sents = conllu::read_file(&a.conllu)?;
+    if a.command_form {
+        sents = sents.iter().map(command_form).collect();
+    }
+    let (mut s, parsed) = evaluate_with(&pipe, &sents)?;
     s.load_seconds = load_s;
     if let Some(out) = &a.out {
         let mut bytes = Vec::new();

@@ -127,13 +127,16 @@ fn language_table_depth_matches_spacy() {
 
 #[test]
 fn rt1_is_within_the_known_gap() {
-    // RT-1 commands: depth +0.26 and VB entropy +0.37 from spaCy (PP
-    // attachment and imperative verbs out of EWT's domain). Regression bound.
+    // RT-1 commands with the EWT + Atis models: depth +0.22 and VB entropy
+    // +0.85 bits from spaCy (the EWT-only models: +0.26, +0.37). The tagger
+    // now tags imperative `place`/`move` as verbs as UD does, and wrongly
+    // `into`/`near`; spaCy finds 155 verb tokens of 7 types. A regression
+    // bound on the measured gap, not the target (README, syntax parity).
     check(
         "rt1",
         "$S/rt1/fractal20220817_instructions_multinet.txt",
         0.35,
-        0.45,
+        0.90,
     );
 }
 

@@ -14,6 +14,7 @@ speed-up. The two are run alternately, best wall time of each over
 --repeat runs, and the values are checked to agree (1e-6 relative).
 
 Usage: PY benches/lexdiv_peer.py --peers ../shared/peers --corplex target/release/corplex [--repeat 3] SPEC
+       PY benches/lexdiv_peer.py --peer-only --peers ../shared/peers [--repeat 3] SPEC   (what `corplex bench --peer lexdiv` runs)
 Prints one JSON object: corpus, items, words, both times, ratio, max relative difference.
 """
 import argparse
@@ -25,8 +26,11 @@ from pathlib import Path
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--peers", required=True)
-ap.add_argument("--corplex", required=True)
+ap.add_argument("--corplex", help="the corplex binary (not needed with --peer-only)")
 ap.add_argument("--repeat", type=int, default=3)
+ap.add_argument("--peer-only", action="store_true",
+                help="time the peer alone and print `corplex bench --peer lexdiv`'s input: "
+                     "{corpus, items, words, seconds, values}")
 ap.add_argument("spec")
 args = ap.parse_args()
 sys.path.insert(0, str(Path(args.peers).resolve()))
@@ -59,6 +63,16 @@ def ours():
                          check=True, capture_output=True)
     return json.loads(out.stdout)["corpora"][0]
 
+
+if args.peer_only:
+    best = float("inf")
+    for _ in range(max(1, args.repeat)):
+        t0 = time.perf_counter()
+        words, theirs = peer()
+        best = min(best, time.perf_counter() - t0)
+    print(json.dumps({"corpus": name, "items": len(items), "words": words,
+                      "seconds": best, "values": theirs}))
+    sys.exit(0)
 
 best_peer = best_ours = float("inf")
 for _ in range(max(1, args.repeat)):

@@ -9,7 +9,9 @@
 //! `readability_all` group, timed by `benches/readability_all_peer.py` on
 //! the text it joins from the same items (corplex runs that group alone,
 //! and the table gives the largest difference of their values in the same
-//! run). corplex is timed end to end (reading, tokenizing, metrics), best
+//! run); or lexicalrichness's eleven measures of the `lexdiv` group, timed
+//! by `benches/lexdiv_peer.py --peer-only` the same way; or the `diversity`
+//! package measure by measure ([`diversity`]). corplex is timed end to end (reading, tokenizing, metrics), best
 //! of `--repeat`.
 //!
 //! With `--whole-process` (textstat only) both are timed as whole
@@ -70,6 +72,8 @@ pub enum Peer {
     ReadabilityAll,
     /// The `diversity` package 0.3.1, measure by measure ([`diversity`]).
     Diversity,
+    /// lexicalrichness 0.5.1's eleven measures of the `lexdiv` group.
+    Lexdiv,
 }
 
 crate::named::command_names!(Peer, "peer", {
@@ -78,6 +82,7 @@ crate::named::command_names!(Peer, "peer", {
     Torch => "torch", "PyTorch + transformers GPT-2: training tokens/s (tiny, small) and planning latency (small); `--python` must have torch + transformers",
     ReadabilityAll => "readability_all", "textstat's fourteen formulas of the `readability_all` group (corplex runs that group alone)",
     Diversity => "diversity", "the `diversity` package 0.3.1 measure by measure on LIMA by default (corplex runs the `diversity` group; homogenization on the first 50 items, apart)",
+    Lexdiv => "lexdiv", "lexicalrichness 0.5.1's eleven measures of the `lexdiv` group (corplex runs that group alone)",
 });
 
 /// One corpus's timings.
@@ -287,7 +292,10 @@ pub fn run(args: &BenchConfig) -> Result<()> {
         ));
     }
     if args.peer == Peer::ReadabilityAll {
-        return readability_all(args, &specs);
+        return group_bench(args, &specs, &READABILITY_ALL);
+    }
+    if args.peer == Peer::Lexdiv {
+        return group_bench(args, &specs, &LEXDIV);
     }
     if args.peer == Peer::Diversity {
         // LIMA alone by default: the package's self-repetition is quadratic
@@ -302,7 +310,9 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     let opts = ReadOptions::default();
     let groups: Groups = match args.peer {
         Peer::Textstat => "readability,types,lengths".parse()?,
-        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll | Peer::Diversity => Groups::default(),
+        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll | Peer::Diversity | Peer::Lexdiv => {
+            Groups::default()
+        }
     };
     let settings = Settings {
         groups,
@@ -364,7 +374,9 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     }
     let peer_name = match args.peer {
         Peer::Textstat => "textstat_w/s",
-        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll | Peer::Diversity => "spacy_w/s",
+        Peer::Spacy | Peer::Torch | Peer::ReadabilityAll | Peer::Diversity | Peer::Lexdiv => {
+            "spacy_w/s"
+        }
     };
     println!(
         "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>9} {:>9}",
@@ -394,32 +406,58 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     Ok(())
 }
 
-/// One corpus's timings of `--peer readability_all`.
+/// One corpus's timings of `--peer readability_all` or `--peer lexdiv`.
 #[derive(Debug, Clone, Serialize)]
-pub struct ReadabilityAllRow {
+pub struct GroupBenchRow {
     /// Corpus name.
     pub corpus: String,
-    /// Words (textstat's count, when the peer ran).
+    /// Words (the peer's count, when the peer ran).
     pub words: Option<u64>,
     /// corplex seconds (best run): reading, tokenizing and the group.
     pub corplex_s: f64,
-    /// textstat seconds (best run): its fourteen formulas on the joined text.
-    pub textstat_s: Option<f64>,
-    /// textstat seconds ÷ corplex seconds.
+    /// Peer seconds (best run): its functions on the text it builds.
+    pub peer_s: Option<f64>,
+    /// Peer seconds ÷ corplex seconds.
     pub ratio: Option<f64>,
-    /// Largest |corplex − textstat| over the fourteen columns, same run.
+    /// Largest |corplex − peer| over the group's columns, same run.
     pub max_abs_diff: Option<f64>,
 }
 
-/// `--peer readability_all`: corplex's `readability_all` group end to end
-/// against `benches/readability_all_peer.py` (textstat's formulas on the
-/// text it joins from the same items), best of `--repeat` each.
-fn readability_all(args: &BenchConfig, specs: &[String]) -> Result<()> {
+/// A group timed against a peer script: the group, the script (in
+/// `benches/`), the columns compared and the peer's name.
+struct GroupPeer {
+    group: &'static str,
+    script: &'static str,
+    columns: &'static [&'static str],
+    peer: &'static str,
+}
+
+const READABILITY_ALL: GroupPeer = GroupPeer {
+    group: "readability_all",
+    script: "benches/readability_all_peer.py",
+    columns: crate::metrics::readability_all::COLUMNS,
+    peer: "textstat",
+};
+
+const LEXDIV: GroupPeer = GroupPeer {
+    group: "lexdiv",
+    script: "benches/lexdiv_peer.py",
+    columns: crate::metrics::lexdiv::PEER_COLUMNS,
+    peer: "lexicalrichness",
+};
+
+/// `--peer readability_all` / `--peer lexdiv`: corplex's group end to end
+/// (reading, tokenizing, the group alone) against its peer script
+/// (`benches/readability_all_peer.py`: textstat's formulas on the text it
+/// joins from the same items; `benches/lexdiv_peer.py --peer-only`:
+/// lexicalrichness on the items joined by newlines), best of `--repeat`
+/// each; reading the corpus is not timed on either side.
+fn group_bench(args: &BenchConfig, specs: &[String], g: &GroupPeer) -> Result<()> {
     let settings = Settings {
-        groups: "readability_all".parse()?,
+        groups: g.group.parse()?,
         ..Default::default()
     };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/readability_all_peer.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join(g.script);
     let mut rows = Vec::new();
     for s in specs {
         let spec: CorpusSpec = s.parse()?;
@@ -432,17 +470,21 @@ fn readability_all(args: &BenchConfig, specs: &[String]) -> Result<()> {
             summary = Some(r.summary);
         }
         let summary = summary.expect("at least one run");
-        let mut row = ReadabilityAllRow {
+        let mut row = GroupBenchRow {
             corpus: spec.name.clone(),
             words: None,
             corplex_s: best,
-            textstat_s: None,
+            peer_s: None,
             ratio: None,
             max_abs_diff: None,
         };
         if let Some(py) = &args.python {
-            let out = Command::new(py)
-                .arg(&script)
+            let mut cmd = Command::new(py);
+            cmd.arg(&script);
+            if g.group == "lexdiv" {
+                cmd.arg("--peer-only");
+            }
+            let out = cmd
                 .arg("--peers")
                 .arg(&args.peers)
                 .arg("--repeat")
@@ -466,9 +508,10 @@ fn readability_all(args: &BenchConfig, specs: &[String]) -> Result<()> {
                 .filter(|s| *s > 0.0)
                 .ok_or_else(|| Error::Other("peer output has no `seconds`".into()))?;
             row.words = p["words"].as_u64();
-            row.textstat_s = Some(secs);
+            row.peer_s = Some(secs);
             row.ratio = Some(secs / best);
-            row.max_abs_diff = crate::metrics::readability_all::COLUMNS
+            row.max_abs_diff = g
+                .columns
                 .iter()
                 .map(|c| {
                     let ours = summary.extended.get(c).and_then(|v| v.as_f64());
@@ -481,7 +524,12 @@ fn readability_all(args: &BenchConfig, specs: &[String]) -> Result<()> {
     println!("threads: {}", rayon::current_num_threads());
     println!(
         "{:<12} {:>10} {:>11} {:>11} {:>9} {:>12}",
-        "corpus", "words", "corplex_s", "textstat_s", "ratio", "max_diff"
+        "corpus",
+        "words",
+        "corplex_s",
+        format!("{}_s", g.peer),
+        "ratio",
+        "max_diff"
     );
     for r in &rows {
         let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map(f).unwrap_or("-".into());
@@ -490,7 +538,7 @@ fn readability_all(args: &BenchConfig, specs: &[String]) -> Result<()> {
             r.corpus,
             r.words.map(|w| w.to_string()).unwrap_or("-".into()),
             r.corplex_s,
-            opt(r.textstat_s, &|v| format!("{v:.4}")),
+            opt(r.peer_s, &|v| format!("{v:.4}")),
             opt(r.ratio, &|v| format!("{v:.1}x")),
             opt(r.max_abs_diff, &|v| format!("{v:.2e}")),
         );

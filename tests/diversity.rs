@@ -106,6 +106,7 @@ fn shingles(item: &str) -> BTreeSet<String> {
 }
 
 #[test]
+#[cfg(feature = "tables")] // Language-Table play is TSV
 fn near_duplicates_equal_exact_jaccard() {
     let sh = shared();
     let lines = |file: &str| std::fs::read_to_string(sh.join(file)).unwrap();

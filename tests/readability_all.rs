@@ -183,6 +183,14 @@ fn every_formula_equals_textstat_on_every_shared_corpus() {
         "--metrics".to_string(),
         "readability,readability_all".into(),
     ];
+    // without the `tables` feature there is no TSV reader: the TSV corpora
+    // (Language-Table) are checked by the default build
+    names.retain(|n| {
+        cfg!(feature = "tables")
+            || !specs
+                .iter()
+                .any(|(s, spec)| s == n && spec.contains(".tsv"))
+    });
     for n in &names {
         let (_, spec) = specs
             .iter()

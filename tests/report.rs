@@ -310,11 +310,14 @@ fn compare_metrics(dir: &std::path::Path, id: &str) -> Vec<Estimate> {
         }
         out.push((m.clone(), v, ci));
     }
-    // the study's eight, then the lexdiv columns (its types_at_n is the
-    // one among the eight) and the diversity columns
+    // the study's eight, then the readability_all columns, the lexdiv
+    // columns (its types_at_n is the one among the eight) and the
+    // diversity columns
     assert_eq!(
         out.len(),
-        8 + corplex::metrics::lexdiv::COLUMNS.len() - 1
+        8 + corplex::metrics::readability_all::COLUMNS.len()
+            + corplex::metrics::lexdiv::COLUMNS.len()
+            - 1
             + corplex::metrics::diversity::COLUMNS.len()
     );
     out
@@ -504,19 +507,13 @@ citation = "test"
     for (id, direct) in [
         (
             new_name,
-            analyze_json(&[
-                "--skip-bad",
-                "--metrics",
-                "all,lexdiv,diversity",
-                spec.as_str(),
-            ])
-            .remove(0),
+            analyze_json(&["--skip-bad", "--metrics", "all,extended", spec.as_str()]).remove(0),
         ),
         (
             "rt1",
             analyze_json(&[
                 "--metrics",
-                "all,lexdiv,diversity",
+                "all,extended",
                 corpora
                     .join("rt1/fractal20220817_instructions_multinet.txt")
                     .to_str()

@@ -134,6 +134,9 @@ fn shard_profiles_merge_to_the_whole_corpus_in_any_order_and_grouping() {
     ];
     let opts = ReadOptions::default();
     for (text, settings) in corpora {
+        if cfg!(not(feature = "tables")) && text.contains(".tsv") {
+            continue; // TSV needs the `tables` feature (the default build checks it)
+        }
         let sp: CorpusSpec = text.parse().unwrap();
         let whole = profile_spec(&sp, &opts, settings, None, true).unwrap();
         assert!(whole.is_complete());

@@ -121,7 +121,7 @@ pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
     }
     #[cfg(not(feature = "transformer"))]
     {
-        let _ = (t, split);
+        let _ = t;
         Err(crate::error::Error::Usage(
             "syntax train accurate: this build has no `transformer` feature".into(),
         ))

@@ -53,6 +53,9 @@ pub const COLUMNS: &[&str] = &[
     "types_at_n",
 ];
 
+/// The columns lexicalrichness computes (all but `types_at_n`).
+pub const PEER_COLUMNS: &[&str] = COLUMNS.split_last().expect("columns").1;
+
 /// Segment of `msttr`.
 pub const MSTTR_SEGMENT: usize = 100;
 /// Window of `mattr`.

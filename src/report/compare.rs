@@ -19,8 +19,10 @@
 //! corpus's word tokens). A profile holds no type frequencies, so a
 //! profile reference has no `types_at_n`.
 //!
-//! The appended groups computed here (`lexdiv`, `diversity`) follow the
-//! fixed metrics, their point values `analyze`'s; the columns resampling
+//! The appended groups computed here (`readability_all`, `lexdiv`,
+//! `diversity`) follow the fixed metrics, their point values `analyze`'s;
+//! `readability_all`'s fourteen formulas are point values (no interval
+//! yet); the columns resampling
 //! items estimates (`msttr`, `mattr`, `mtld`, `hdd`,
 //! `homogenization_score_rougel`) get a bias-corrected interval, each
 //! resample recomputed by the group's own code on the resampled items in
@@ -275,6 +277,7 @@ pub fn run(args: &CompareConfig) -> Result<()> {
     let settings = Settings {
         pipeline: args.pipeline.clone(),
         groups: crate::metrics::Groups {
+            readability_all: true,
             lexdiv: true,
             diversity: true,
             ..Default::default()

@@ -86,6 +86,8 @@ pub fn expand(spec: &str, sh: &std::path::Path) -> String {
 /// sorted by name: those of [`UNREADABLE`] left out after checking that
 /// `corplex analyze --metrics GROUP` still refuses them (exit 2). Fails
 /// when a result has no spec in [`SPECS`] or fewer than 14 are found.
+/// Without the `tables` feature the TSV corpora (Language-Table) are left
+/// out: that build has no TSV reader, and the default build checks them.
 pub fn peer_corpora(group: &str) -> Vec<(String, String)> {
     let sh = shared();
     let dir = sh.join("peers/results-diversity");
@@ -124,6 +126,7 @@ pub fn peer_corpora(group: &str) -> Vec<(String, String)> {
             let spec = expand(spec, &sh);
             (n, spec)
         })
+        .filter(|(_, spec)| cfg!(feature = "tables") || !spec.contains(".tsv"))
         .collect()
 }
 

@@ -128,19 +128,34 @@ fn default_specs(root: &Path) -> Vec<String> {
 }
 
 fn peer(py: &Path, peers: &Path, spec: &str, repeat: usize) -> Result<serde_json::Value> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/textstat_peer.py");
+    peer_script(py, "benches/textstat_peer.py", &[], peers, repeat, spec)
+}
+
+/// Run the peer script `script` (relative to the crate) with `py` on
+/// `spec`: `SCRIPT [EXTRA...] --peers DIR --repeat N SPEC`, whose stdout is
+/// one JSON object. A failed run is an error with the script's last line.
+pub(crate) fn peer_script(
+    py: &Path,
+    script: &str,
+    extra: &[&str],
+    peers: &Path,
+    repeat: usize,
+    spec: &str,
+) -> Result<serde_json::Value> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(script);
     let out = Command::new(py)
-        .arg(&script)
+        .arg(&path)
+        .args(extra)
         .arg("--peers")
         .arg(peers)
         .arg("--repeat")
-        .arg(repeat.to_string())
+        .arg(repeat.max(1).to_string())
         .arg(spec)
         .output()
         .map_err(|e| Error::io(py, e))?;
     if !out.status.success() {
         return Err(Error::Other(format!(
-            "the peer script failed: {}",
+            "the peer script {script} failed: {}",
             String::from_utf8_lossy(&out.stderr)
                 .lines()
                 .last()
@@ -148,7 +163,7 @@ fn peer(py: &Path, peers: &Path, spec: &str, repeat: usize) -> Result<serde_json
         )));
     }
     serde_json::from_slice(&out.stdout)
-        .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))
+        .map_err(|e| Error::Other(format!("{script}: output is not JSON: {e}")))
 }
 
 /// spaCy's throughput on the corpus (the peers' `--bench-only` timing on a
@@ -428,6 +443,7 @@ pub struct GroupBenchRow {
 struct GroupPeer {
     group: &'static str,
     script: &'static str,
+    extra: &'static [&'static str],
     columns: &'static [&'static str],
     peer: &'static str,
 }
@@ -435,6 +451,7 @@ struct GroupPeer {
 const READABILITY_ALL: GroupPeer = GroupPeer {
     group: "readability_all",
     script: "benches/readability_all_peer.py",
+    extra: &[],
     columns: crate::metrics::readability_all::COLUMNS,
     peer: "textstat",
 };
@@ -442,6 +459,7 @@ const READABILITY_ALL: GroupPeer = GroupPeer {
 const LEXDIV: GroupPeer = GroupPeer {
     group: "lexdiv",
     script: "benches/lexdiv_peer.py",
+    extra: &["--peer-only"],
     columns: crate::metrics::lexdiv::PEER_COLUMNS,
     peer: "lexicalrichness",
 };
@@ -457,7 +475,6 @@ fn group_bench(args: &BenchConfig, specs: &[String], g: &GroupPeer) -> Result<()
         groups: g.group.parse()?,
         ..Default::default()
     };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join(g.script);
     let mut rows = Vec::new();
     for s in specs {
         let spec: CorpusSpec = s.parse()?;
@@ -479,30 +496,7 @@ fn group_bench(args: &BenchConfig, specs: &[String], g: &GroupPeer) -> Result<()
             max_abs_diff: None,
         };
         if let Some(py) = &args.python {
-            let mut cmd = Command::new(py);
-            cmd.arg(&script);
-            if g.group == "lexdiv" {
-                cmd.arg("--peer-only");
-            }
-            let out = cmd
-                .arg("--peers")
-                .arg(&args.peers)
-                .arg("--repeat")
-                .arg(args.repeat.max(1).to_string())
-                .arg(s)
-                .output()
-                .map_err(|e| Error::io(py, e))?;
-            if !out.status.success() {
-                return Err(Error::Other(format!(
-                    "the peer script failed: {}",
-                    String::from_utf8_lossy(&out.stderr)
-                        .lines()
-                        .last()
-                        .unwrap_or("")
-                )));
-            }
-            let p: serde_json::Value = serde_json::from_slice(&out.stdout)
-                .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))?;
+            let p = peer_script(py, g.script, g.extra, &args.peers, args.repeat, s)?;
             let secs = p["seconds"]
                 .as_f64()
                 .filter(|s| *s > 0.0)

@@ -12,7 +12,6 @@
 //! [`HOMOGENIZATION_ITEMS`] items (the package once).
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -61,29 +60,15 @@ fn best<T>(repeat: usize, mut f: impl FnMut() -> T) -> (f64, T) {
 }
 
 fn peer(py: &Path, args: &BenchConfig, spec: &str) -> Result<serde_json::Value> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/diversity_peer.py");
-    let out = Command::new(py)
-        .arg(&script)
-        .arg("--peers")
-        .arg(&args.peers)
-        .arg("--repeat")
-        .arg(args.repeat.max(1).to_string())
-        .arg("--homogenization-items")
-        .arg(HOMOGENIZATION_ITEMS.to_string())
-        .arg(spec)
-        .output()
-        .map_err(|e| Error::io(py, e))?;
-    if !out.status.success() {
-        return Err(Error::Other(format!(
-            "the diversity peer script failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-        )));
-    }
-    serde_json::from_slice(&out.stdout)
-        .map_err(|e| Error::Other(format!("peer output is not JSON: {e}")))
+    let items = HOMOGENIZATION_ITEMS.to_string();
+    super::peer_script(
+        py,
+        "benches/diversity_peer.py",
+        &["--homogenization-items", &items],
+        &args.peers,
+        args.repeat,
+        spec,
+    )
 }
 
 /// The rows of one corpus.

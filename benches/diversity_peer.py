@@ -32,15 +32,11 @@ ap.add_argument("--repeat", type=int, default=3)
 ap.add_argument("--homogenization-items", type=int, default=50)
 ap.add_argument("spec")
 args = ap.parse_args()
-sys.path.insert(0, str(Path(args.peers).resolve()))
-import reference  # noqa: E402
+from peer_items import read_items  # noqa: E402
+
+reference, name, items = read_items(args.peers, args.spec)
 import diversity_peers  # noqa: E402
 
-name, path, field = reference.parse_spec(args.spec, None)
-paths = [path] if path.exists() or "," not in str(path) else [Path(p) for p in str(path).split(",")]
-items = []
-for p in paths:
-    items.extend(reference.read_corpus(p, field, None)[0])
 
 mods = {n: diversity_peers.load_diversity_module(n)[0]
         for n in ("compression", "ngram_diversity", "self_repetition")}

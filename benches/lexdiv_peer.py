@@ -33,8 +33,9 @@ ap.add_argument("--peer-only", action="store_true",
                      "{corpus, items, words, seconds, values}")
 ap.add_argument("spec")
 args = ap.parse_args()
-sys.path.insert(0, str(Path(args.peers).resolve()))
-import reference  # noqa: E402
+from peer_items import read_items  # noqa: E402
+
+reference, name, items = read_items(args.peers, args.spec)
 from lexicalrichness import LexicalRichness  # noqa: E402
 
 KEYS = {"ttr": "ttr", "rttr": "rttr", "cttr": "cttr", "herdan": "Herdan", "summer": "Summer",
@@ -42,11 +43,6 @@ KEYS = {"ttr": "ttr", "rttr": "rttr", "cttr": "cttr", "herdan": "Herdan", "summe
 METHODS = {"msttr": ("msttr", {"segment_window": 100}), "mattr": ("mattr", {"window_size": 100}),
            "mtld": ("mtld", {"threshold": 0.72}), "hdd": ("hdd", {"draws": 42})}
 
-name, path, field = reference.parse_spec(args.spec, None)
-paths = [path] if path.exists() or "," not in str(path) else [Path(p) for p in str(path).split(",")]
-items = []
-for p in paths:
-    items.extend(reference.read_corpus(p, field, None)[0])
 text = "\n".join(items)
 
 

@@ -24,17 +24,13 @@ ap.add_argument("--repeat", type=int, default=3)
 ap.add_argument("--once", action="store_true")
 ap.add_argument("spec")
 args = ap.parse_args()
-sys.path.insert(0, str(Path(args.peers).resolve()))
-import reference  # noqa: E402
+from peer_items import read_items  # noqa: E402
+
+reference, name, items = read_items(args.peers, args.spec)
 
 reference.ensure_cmudict(None)
 import textstat  # noqa: E402
 
-name, path, field = reference.parse_spec(args.spec, None)
-paths = [path] if path.exists() or "," not in str(path) else [Path(p) for p in str(path).split(",")]
-items = []
-for p in paths:
-    items.extend(reference.read_corpus(p, field, None)[0])
 text = "\n".join(reference.add_terminal(i) for i in items)
 ts = textstat.textstat
 ts.set_rounding_points(None)

@@ -8,7 +8,9 @@
 mod common;
 use std::collections::{BTreeSet, HashMap};
 
-use common::{analyze_json, corplex, peer_corpora, peer_result, shared, write};
+use common::{
+    analyze_csv_row, analyze_json, corplex, peer_corpora, peer_result, report_of, shared, write,
+};
 
 /// Our column → the package's key in `diversity.values` and the tolerance.
 const PEER_KEYS: &[(&str, f64)] = &[
@@ -249,25 +251,10 @@ fn too_few_items_or_tokens_give_null_with_reasons_and_empty_csv_cells() {
     assert_eq!(o["near_duplicate_share"].as_f64(), Some(0.0));
     // 6 bytes over a double gzip: below 1, as the package gives
     assert!(o["compression_ratio_gzip"].as_f64().unwrap() < 1.0);
+    let row = analyze_csv_row(dir.path(), "diversity", &spec);
+    assert_eq!(row["homogenization_score_rougel"], "");
+    assert_eq!(row["distinct_2"], "1");
     let out = dir.path().join("out");
-    let r = corplex(&[
-        "analyze",
-        "-q",
-        "--metrics",
-        "diversity",
-        "--out",
-        out.to_str().unwrap(),
-        &spec,
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let cell = |c: &str| row[header.iter().position(|h| *h == c).unwrap()];
-    assert_eq!(cell("homogenization_score_rougel"), "");
-    assert_eq!(cell("distinct_2"), "1");
-    assert!(!csv.contains("NaN") && !csv.contains("inf"));
     let json = std::fs::read_to_string(out.join("metrics.json")).unwrap();
     assert!(json.contains("\"ngram_diversity_score\": null"), "{json}");
 }
@@ -287,37 +274,19 @@ fn same_values_whatever_the_thread_count() {
 #[test]
 fn report_has_the_dataset_diversity_table_csv_and_plot() {
     let d = tempfile::tempdir().unwrap();
-    let data = d.path().join("data");
-    std::fs::create_dir_all(&data).unwrap();
-    write(
-        &data,
-        "a.txt",
-        b"pick up the red block\npick up the red block\nput the block down\n",
+    let out = report_of(
+        d.path(),
+        &[
+            (
+                "a",
+                b"pick up the red block\npick up the red block\nput the block down\n",
+            ),
+            (
+                "b",
+                b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n",
+            ),
+        ],
     );
-    write(
-        &data,
-        "b.txt",
-        b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n",
-    );
-    let mut reg = String::new();
-    for (id, label) in [("a", "A"), ("b", "B")] {
-        reg.push_str(&format!(
-            "[[corpus]]\nid = \"{id}\"\nlabel = \"{label}\"\ngroup = \"robotics\"\nspec = \"{id}.txt\"\nsource = \"test\"\nlicense = \"test\"\ncitation = \"test\"\n\n"
-        ));
-    }
-    let reg = write(d.path(), "registry.toml", reg.as_bytes());
-    let out = d.path().join("r");
-    let r = corplex(&[
-        "report",
-        "-q",
-        "--data",
-        data.to_str().unwrap(),
-        "--registry",
-        reg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
     assert!(md.contains("## Dataset diversity"), "{md}");
     // A: two of its three items are copies (near-duplicates), B: none

@@ -4,7 +4,9 @@
 //! `types_at_n`'s rarefaction and undefined values end to end.
 
 mod common;
-use common::{analyze_json, corplex, peer_corpora, peer_result, shared, write};
+use common::{
+    analyze_csv_row, analyze_json, corplex, peer_corpora, peer_result, report_of, shared, write,
+};
 
 /// Our column → the package's key in `lexdiv.values`.
 const PEER_KEYS: &[(&str, &str)] = &[
@@ -132,25 +134,10 @@ fn short_corpora_give_null_with_reasons_in_json_and_empty_csv_cells() {
             "{col}"
         );
     }
+    let row = analyze_csv_row(dir.path(), "lexdiv", &spec);
+    assert_eq!(row["ttr"], (7.0f64 / 9.0).to_string());
+    assert_eq!(row["mattr"], "");
     let out = dir.path().join("out");
-    let r = corplex(&[
-        "analyze",
-        "-q",
-        "--metrics",
-        "lexdiv",
-        "--out",
-        out.to_str().unwrap(),
-        &spec,
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let cell = |c: &str| row[header.iter().position(|h| *h == c).unwrap()];
-    assert_eq!(cell("ttr"), (7.0f64 / 9.0).to_string());
-    assert_eq!(cell("mattr"), "");
-    assert!(!csv.contains("NaN") && !csv.contains("inf"));
     let json = std::fs::read_to_string(out.join("metrics.json")).unwrap();
     assert!(json.contains("\"hdd\": null"), "{json}");
 }
@@ -169,55 +156,18 @@ fn same_values_whatever_the_thread_count() {
 
 #[test]
 fn report_has_the_lexical_diversity_table_at_a_common_size() {
-    let d = tempfile::tempdir().unwrap();
-    let data = d.path().join("data");
-    std::fs::create_dir_all(&data).unwrap();
     // 9 tokens, 7 types; and 12 tokens
-    write(
-        &data,
-        "a.txt",
-        b"Pick up the red block.\nPut the block down\n",
-    );
-    write(
-        &data,
-        "b.txt",
-        b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n",
-    );
-    let reg = write(
+    let d = tempfile::tempdir().unwrap();
+    let out = report_of(
         d.path(),
-        "registry.toml",
-        br#"
-[[corpus]]
-id = "a"
-label = "A"
-group = "robotics"
-spec = "a.txt"
-source = "test"
-license = "test"
-citation = "test"
-
-[[corpus]]
-id = "b"
-label = "B"
-group = "robotics"
-spec = "b.txt"
-source = "test"
-license = "test"
-citation = "test"
-"#,
+        &[
+            ("a", b"Pick up the red block.\nPut the block down\n"),
+            (
+                "b",
+                b"open the drawer\ntake out the spoon\nwipe the table with a cloth\n",
+            ),
+        ],
     );
-    let out = d.path().join("r");
-    let r = corplex(&[
-        "report",
-        "-q",
-        "--data",
-        data.to_str().unwrap(),
-        "--registry",
-        reg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
     assert!(
         md.contains("## Lexical diversity") && md.contains("N = 9 tokens"),

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use crate::error::Result;
 use crate::io::{write_atomic, CsvText};
+use crate::metrics::diversity::COLUMNS;
 use crate::metrics::extended::Val;
 use crate::metrics::Summary;
 use crate::report::plots;
@@ -21,23 +22,6 @@ const SHOWN: [(&str, &str); 7] = [
     ("homogenization_score_rougel", "Hom. ROUGE-L"),
     ("distinct_2", "Distinct-2"),
     ("near_duplicate_share", "Near-dup."),
-];
-
-/// The CSV's columns: the shown ones, the homogenization sample size and
-/// distinct-1, -3, -4.
-const CSV_COLUMNS: [&str; 12] = [
-    "compression_ratio_gzip",
-    "compression_ratio_xz",
-    "ngram_diversity_score",
-    "self_repetition_score",
-    "homogenization_score_rougel",
-    "homogenization_items",
-    "distinct_1",
-    "distinct_2",
-    "distinct_3",
-    "distinct_4",
-    "near_duplicate_share",
-    "near_duplicate_miss_probability",
 ];
 
 fn value<'a>(row: &'a Row, col: &str) -> Option<&'a Val> {
@@ -91,11 +75,15 @@ pub const LATEX_HEADER: &str =
 /// where undefined).
 pub fn csv(rows: &[Row]) -> String {
     let mut out = CsvText::new();
-    out.row(["id", "label", "group"].into_iter().chain(CSV_COLUMNS));
+    out.row(
+        ["id", "label", "group"]
+            .into_iter()
+            .chain(COLUMNS.iter().copied()),
+    );
     for r in rows {
         let mut line = vec![r.id.clone(), r.label.clone(), r.group.clone()];
         line.extend(
-            CSV_COLUMNS
+            COLUMNS
                 .iter()
                 .map(|c| value(r, c).map(Val::csv).unwrap_or_default()),
         );

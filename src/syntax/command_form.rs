@@ -126,7 +126,7 @@ mod tests {
         assert!(changes(&s[0]));
         let c = command_form(&s[0]);
         let mut out = Vec::new();
-        conllu::write(&mut out, &[c.clone()]).unwrap();
+        conllu::write(&mut out, std::slice::from_ref(&c)).unwrap();
         assert_eq!(String::from_utf8(out).unwrap(), expected);
         // already in command form: unchanged
         assert!(!changes(&c));

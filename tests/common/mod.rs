@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -134,4 +135,56 @@ pub fn peer_corpora(group: &str) -> Vec<(String, String)> {
 pub fn peer_result(name: &str) -> serde_json::Value {
     let p = shared().join(format!("peers/results-diversity/{name}.json"));
     serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
+}
+
+/// `corplex analyze -q --metrics GROUP --out DIR/out SPEC` (which must
+/// succeed) and the first corpus's `metrics.csv` row as column → cell.
+pub fn analyze_csv_row(dir: &Path, group: &str, spec: &str) -> BTreeMap<String, String> {
+    let out = dir.join("out");
+    let r = corplex(&[
+        "analyze",
+        "-q",
+        "--metrics",
+        group,
+        "--out",
+        out.to_str().unwrap(),
+        spec,
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert!(!csv.contains("NaN") && !csv.contains("inf"), "{csv}");
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap().split(',');
+    let row = lines.next().unwrap().split(',');
+    header.zip(row).map(|(h, c)| (h.into(), c.into())).collect()
+}
+
+/// `corplex report -q` over corpora given as (id, one-item-per-line text):
+/// each written to `DIR/data/ID.txt` and registered with its id uppercased
+/// as label, group `robotics`. Asserts success; returns the output folder.
+pub fn report_of(dir: &Path, corpora: &[(&str, &[u8])]) -> PathBuf {
+    let data = dir.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    let mut reg = String::new();
+    for (id, text) in corpora {
+        write(&data, &format!("{id}.txt"), text);
+        reg.push_str(&format!(
+            "[[corpus]]\nid = \"{id}\"\nlabel = \"{}\"\ngroup = \"robotics\"\nspec = \"{id}.txt\"\nsource = \"test\"\nlicense = \"test\"\ncitation = \"test\"\n\n",
+            id.to_uppercase()
+        ));
+    }
+    let reg = write(dir, "registry.toml", reg.as_bytes());
+    let out = dir.join("r");
+    let r = corplex(&[
+        "report",
+        "-q",
+        "--data",
+        data.to_str().unwrap(),
+        "--registry",
+        reg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    out
 }

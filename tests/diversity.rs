@@ -82,7 +82,8 @@ fn check_corpus(n: &str, o: &serde_json::Value, worst: &mut HashMap<&'static str
 
 #[test]
 fn every_shared_corpus_matches_the_diversity_package() {
-    let corpora = peer_corpora("diversity");
+    let tmp = tempfile::tempdir().unwrap();
+    let corpora = peer_corpora("diversity", tmp.path());
     let mut args = vec!["--metrics".to_string(), "diversity".to_string()];
     args.extend(corpora.iter().map(|(n, spec)| format!("{n}={spec}")));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();

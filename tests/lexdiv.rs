@@ -25,7 +25,8 @@ const PEER_KEYS: &[(&str, &str)] = &[
 
 #[test]
 fn every_shared_corpus_matches_lexicalrichness() {
-    let corpora = peer_corpora("lexdiv");
+    let tmp = tempfile::tempdir().unwrap();
+    let corpora = peer_corpora("lexdiv", tmp.path());
     let mut args = vec!["--metrics".to_string(), "lexdiv".to_string()];
     args.extend(corpora.iter().map(|(n, spec)| format!("{n}={spec}")));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();

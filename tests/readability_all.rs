@@ -12,8 +12,7 @@
 //! them one per line and analyses that file. A missing file fails the test.
 
 mod common;
-use common::{analyze_json, corplex, shared, write};
-use std::path::Path;
+use common::{analyze_json, corplex, peer_corpora, shared, write};
 
 /// The group's columns, as issue 19 names them.
 const COLUMNS: &[&str] = &[
@@ -32,112 +31,6 @@ const COLUMNS: &[&str] = &[
     "lix",
     "rix",
 ];
-
-/// Peer results whose spec corplex cannot read: the items are extracted
-/// by [`ptb_items`] instead (the test checks corplex still refuses the
-/// spec, so a new reader moves the corpus to the plain path).
-const PTB: &[&str] = &["ptb_sample"];
-
-/// `NAME=SPEC` of `run_diversity.sh`, with `$S`/`$N` resolved.
-fn peer_specs(sh: &Path) -> Vec<(String, String)> {
-    let script = std::fs::read_to_string(sh.join("peers/run_diversity.sh")).unwrap();
-    let (s, n) = (
-        sh.join("corpora").display().to_string(),
-        sh.join("nlp").display().to_string(),
-    );
-    let mut out = Vec::new();
-    let mut inside = false;
-    for line in script.lines() {
-        let line = line.trim();
-        if line.starts_with("specs=(") {
-            inside = true;
-            continue;
-        }
-        if inside && line == ")" {
-            break;
-        }
-        if inside {
-            let spec = line
-                .trim_matches('"')
-                .replace("\\\\", "\\")
-                .replace("$S", &s)
-                .replace("$N", &n);
-            let (name, rest) = spec.split_once('=').expect("NAME=SPEC");
-            out.push((name.to_string(), rest.to_string()));
-        }
-    }
-    assert!(out.len() >= 14, "specs of run_diversity.sh not found");
-    out
-}
-
-/// The items of a folder of `.mrg` files as `reference.py`'s `parse_mrg`
-/// gives them: files in name order, one item per top-level bracket, the
-/// leaves outside `-NONE-` subtrees joined by single spaces, empty items
-/// dropped.
-fn ptb_items(dir: &Path) -> Vec<String> {
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_file())
-        .collect();
-    files.sort();
-    assert!(!files.is_empty(), "no .mrg files in {}", dir.display());
-    let mut items = Vec::new();
-    for f in files {
-        let text = std::fs::read_to_string(&f).unwrap();
-        // tokens: brackets and atoms (nltk's `[^\s()]+`)
-        let mut toks = Vec::new();
-        let mut atom = String::new();
-        for c in text.chars() {
-            if c == '(' || c == ')' || c.is_whitespace() {
-                if !atom.is_empty() {
-                    toks.push(std::mem::take(&mut atom));
-                }
-                if !c.is_whitespace() {
-                    toks.push(c.to_string());
-                }
-            } else {
-                atom.push(c);
-            }
-        }
-        // labels of the open nodes; the atom after `(` is its label
-        let mut labels: Vec<String> = Vec::new();
-        let mut leaves: Vec<&str> = Vec::new();
-        let mut i = 0;
-        while i < toks.len() {
-            match toks[i].as_str() {
-                "(" => {
-                    let label = match toks.get(i + 1).map(String::as_str) {
-                        Some("(") | Some(")") | None => String::new(),
-                        Some(l) => {
-                            i += 1;
-                            l.to_string()
-                        }
-                    };
-                    labels.push(label);
-                }
-                ")" => {
-                    labels.pop().expect("balanced brackets");
-                    if labels.is_empty() {
-                        let item = leaves.join(" ");
-                        if !item.trim().is_empty() {
-                            items.push(item.trim().to_string());
-                        }
-                        leaves.clear();
-                    }
-                }
-                leaf => {
-                    if !labels.iter().any(|l| l == "-NONE-") {
-                        leaves.push(leaf);
-                    }
-                }
-            }
-            i += 1;
-        }
-        assert!(labels.is_empty(), "{}: unbalanced brackets", f.display());
-    }
-    items
-}
 
 /// Our value against textstat's: ±0.01, exact for the integer-valued
 /// `text_standard` and `difficult_words`; both undefined only with a
@@ -167,49 +60,15 @@ fn close(name: &str, col: &str, o: &serde_json::Value, peer: &serde_json::Value)
 #[test]
 fn every_formula_equals_textstat_on_every_shared_corpus() {
     let sh = shared();
-    let specs = peer_specs(&sh);
     let dir = sh.join("peers/results-diversity");
-    let mut names: Vec<String> = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter_map(|e| {
-            let p = e.unwrap().path();
-            (p.extension()? == "json").then(|| p.file_stem().unwrap().to_string_lossy().into())
-        })
-        .collect();
-    names.sort();
-    assert!(names.len() >= 14, "peer results: {names:?}");
     let tmp = tempfile::tempdir().unwrap();
+    let corpora = peer_corpora("readability_all", tmp.path());
+    let names: Vec<&String> = corpora.iter().map(|(n, _)| n).collect();
     let mut args = vec![
         "--metrics".to_string(),
         "readability,readability_all".into(),
     ];
-    // without the `tables` feature there is no TSV reader: the TSV corpora
-    // (Language-Table) are checked by the default build
-    names.retain(|n| {
-        cfg!(feature = "tables")
-            || !specs
-                .iter()
-                .any(|(s, spec)| s == n && spec.contains(".tsv"))
-    });
-    for n in &names {
-        let (_, spec) = specs
-            .iter()
-            .find(|(s, _)| s == n)
-            .unwrap_or_else(|| panic!("{n}.json has no spec in run_diversity.sh"));
-        if PTB.contains(&n.as_str()) {
-            let r = corplex(&["analyze", "-q", &format!("{n}={spec}")]);
-            assert_eq!(
-                r.status.code(),
-                Some(2),
-                "{n} is readable now: analyse its spec directly"
-            );
-            let items = ptb_items(Path::new(spec));
-            let f = write(tmp.path(), &format!("{n}.txt"), items.join("\n").as_bytes());
-            args.push(format!("{n}={}", f.display()));
-        } else {
-            args.push(format!("{n}={spec}"));
-        }
-    }
+    args.extend(corpora.iter().map(|(n, spec)| format!("{n}={spec}")));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let ours = analyze_json(&args);
     assert_eq!(ours.len(), names.len());
@@ -365,4 +224,81 @@ fn same_values_whatever_the_thread_count() {
     let one = analyze_json(&["--metrics", "readability_all", "--threads", "1", &spec]);
     let two = analyze_json(&["--metrics", "readability_all", "--threads", "2", &spec]);
     assert_eq!(one, two);
+}
+
+#[test]
+fn compare_gives_intervals_to_the_formulas_of_additive_counts_only() {
+    let sh = shared();
+    let d = tempfile::tempdir().unwrap();
+    let new = write(
+        d.path(),
+        "new.txt",
+        b"pick up the red block\nplace the red block in the green bowl\nmove the extraordinary sponge to the left\n",
+    );
+    let out_dir = d.path().join("cmp");
+    let r = corplex(&[
+        "compare",
+        new.to_str().unwrap(),
+        "--against",
+        "lima",
+        "--data",
+        sh.join("corpora").to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--bootstrap",
+        "60",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
+            .unwrap();
+    let lima = &v["corpora"][1]["metrics"];
+    // the point values are analyze's, so textstat's (see the parity test)
+    let peer: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(sh.join("peers/results-diversity/lima_all.json")).unwrap(),
+    )
+    .unwrap();
+    let ts = &peer["readability"]["values"];
+    for col in COLUMNS {
+        let (a, b) = (lima[col][0].as_f64().unwrap(), ts[col].as_f64().unwrap());
+        assert!((a - b).abs() <= 0.01, "{col}: {a} vs textstat {b}");
+    }
+    // the ten formulas of additive counts: an interval around the value
+    // (LIMA's items differ, so it is not a point)
+    for col in [
+        "flesch_reading_ease",
+        "smog_index",
+        "coleman_liau_index",
+        "automated_readability_index",
+        "dale_chall_readability_score",
+        "gunning_fog",
+        "spache_readability",
+        "mcalpine_eflaw",
+        "lix",
+        "rix",
+    ] {
+        let x = lima[col][0].as_f64().unwrap();
+        let ci = lima[col][1]
+            .as_array()
+            .unwrap_or_else(|| panic!("{col}: no interval"));
+        let (lo, hi) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+        assert!(lo <= x && x <= hi && lo < hi, "{col}: {lo} {x} {hi}");
+    }
+    // distinct words, the first 100 words, a mode, a total: point values
+    for col in [
+        "difficult_words",
+        "linsear_write_formula",
+        "text_standard",
+        "reading_time",
+    ] {
+        assert!(lima[col][1].is_null(), "{col} has an interval");
+    }
+    // the new corpus: intervals too (its three items differ)
+    let new_fre = &v["corpora"][0]["metrics"]["flesch_reading_ease"];
+    assert!(new_fre[0].is_f64(), "{new_fre}");
+    let csv = std::fs::read_to_string(out_dir.join("compare.csv")).unwrap();
+    assert!(
+        csv.lines().any(|l| l.starts_with("lima,raw,smog_index,")),
+        "{csv}"
+    );
 }

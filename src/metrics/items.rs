@@ -19,7 +19,7 @@ use super::depth::{self, Moments};
 use super::entropy::{self, Base, Norm};
 use super::extended::{Column, ExtOptions};
 use super::readability::Counts;
-use super::{diversity, lexdiv, Accumulator, Groups};
+use super::{diversity, lexdiv, readability_all, Accumulator, Groups};
 
 /// One item's contribution to each accumulator.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -35,6 +35,8 @@ pub struct ItemStats {
     pub types: Vec<u128>,
     /// Lowercased keys of its words in each POS family, repeats included.
     pub families: [Vec<u128>; 3],
+    /// Its `readability_all` counts, when that group is computed.
+    pub readability_all: Option<readability_all::ItemCounts>,
 }
 
 /// Runs of `(word id, count)` per item, one flat buffer.
@@ -63,6 +65,8 @@ pub struct ItemTable {
     tokens: Vec<u64>,
     types: Runs,
     families: [Runs; 3],
+    /// `readability_all` counts of the items (empty when not computed).
+    readability_all: Vec<readability_all::ItemCounts>,
 }
 
 impl ItemTable {
@@ -74,7 +78,9 @@ impl ItemTable {
             tokens,
             types,
             families,
+            readability_all,
         } = item;
+        self.readability_all.extend(readability_all);
         self.readability.push(readability);
         self.depth.push(depth);
         self.tokens.push(tokens);
@@ -210,30 +216,47 @@ impl ItemTable {
 /// of an item in the item's place, by the same code as the corpus's own.
 ///
 /// Bootstrapped columns ([`Appended::bootstrapped`]) are those whose
-/// sampling variability resampling items estimates: lexdiv's window and
-/// draw averages `msttr`, `mattr`, `mtld` and `hdd`. Type-count ratios
-/// (`ttr`, `rttr`, `cttr`, `herdan`, `summer`, `dugast`, `maas`) and
-/// `types_at_n` are size- and type-count-dependent, and a resample can
-/// only lose types (as with `types`), so they stay point values.
+/// sampling variability resampling items estimates:
 ///
-/// Of the diversity group, `homogenization_score_rougel` is bootstrapped:
-/// a mean over pairs of items (a U-statistic), recomputed on the resampled
-/// copies of the items it uses (all, or its seeded sample). The others
-/// measure repetition itself — compression ratios, n-gram diversity,
-/// self-repetition, distinct-n, near-duplicates — and a resample drawn with
-/// replacement repeats about a third of the items, so their resampled
-/// values would measure the resampling: they stay point values.
+/// - readability_all's ten formulas of additive counts
+///   ([`readability_all::BOOTSTRAPPED`]), on the summed counts of the
+///   resampled items, as `kincaid`; `difficult_words` (distinct words),
+///   Linsear Write (the first 100 words), `text_standard` (a mode of
+///   rounded grades) and `reading_time` (a total) stay point values.
+/// - lexdiv's window and draw averages `msttr`, `mattr`, `mtld` and
+///   `hdd`. Type-count ratios (`ttr`, `rttr`, `cttr`, `herdan`, `summer`,
+///   `dugast`, `maas`) and `types_at_n` are size- and type-count-dependent,
+///   and a resample can only lose types (as with `types`), so they stay
+///   point values.
+/// - of the diversity group, `homogenization_score_rougel`: a mean over
+///   pairs of items (a U-statistic), recomputed on the resampled copies of
+///   the items it uses (all, or its seeded sample). The others measure
+///   repetition itself — compression ratios, n-gram diversity,
+///   self-repetition, distinct-n, near-duplicates — and a resample drawn
+///   with replacement repeats about a third of the items, so their
+///   resampled values would measure the resampling: they stay point
+///   values.
 #[derive(Debug, Clone, Default)]
 pub struct Appended {
+    readability_all: Option<Vec<readability_all::ItemCounts>>,
     lexdiv: Option<lexdiv::Prepared>,
     diversity: Option<diversity::Prepared>,
     types_at: u64,
 }
 
 impl Appended {
-    /// The appended groups of `acc` that `groups` computes.
-    pub fn new(acc: &Accumulator, groups: Groups, opts: &ExtOptions) -> Appended {
+    /// The appended groups of `acc` that `groups` computes; `items` is the
+    /// table the same analysis filled (for `readability_all`'s counts).
+    pub fn new(
+        acc: &Accumulator,
+        items: &ItemTable,
+        groups: Groups,
+        opts: &ExtOptions,
+    ) -> Appended {
         Appended {
+            readability_all: groups
+                .readability_all
+                .then(|| items.readability_all.clone()),
             lexdiv: groups.lexdiv.then(|| acc.lexdiv.prepare()),
             diversity: groups
                 .diversity
@@ -244,21 +267,25 @@ impl Appended {
 
     /// Whether appended column `col` gets a bootstrap interval.
     pub fn bootstrapped(col: &str) -> bool {
-        matches!(
-            col,
-            "msttr" | "mattr" | "mtld" | "hdd" | "homogenization_score_rougel"
-        )
+        readability_all::BOOTSTRAPPED.contains(&col)
+            || matches!(
+                col,
+                "msttr" | "mattr" | "mtld" | "hdd" | "homogenization_score_rougel"
+            )
     }
 
     /// Whether any group is held.
     pub fn is_empty(&self) -> bool {
-        self.lexdiv.is_none() && self.diversity.is_none()
+        self.readability_all.is_none() && self.lexdiv.is_none() && self.diversity.is_none()
     }
 
     /// The bootstrapped columns of the multiset where item i appears
     /// `w[i]` times.
     pub fn resampled(&self, w: &[u32]) -> Vec<Column> {
         let mut out = Vec::new();
+        if let Some(items) = &self.readability_all {
+            out.extend(readability_all::resampled(items, w));
+        }
         if let Some(p) = &self.lexdiv {
             out.extend(
                 p.columns(Some(w), self.types_at)

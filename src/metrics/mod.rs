@@ -198,7 +198,10 @@ impl Accumulator {
         let key = self.key;
         self.key += 1;
         if groups.readability_all {
-            self.readability_all.add(key, doc, cx);
+            match item.as_deref_mut() {
+                Some(it) => it.readability_all = Some(self.readability_all.add_item(key, doc, cx)),
+                None => self.readability_all.add(key, doc, cx),
+            }
         }
         if groups.lexdiv {
             self.lexdiv.add(key, doc, cx);

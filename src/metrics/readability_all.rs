@@ -110,16 +110,90 @@ struct Tally {
 
 impl Tally {
     fn merge(&mut self, o: &Tally) {
-        self.chunks += o.chunks;
-        self.chars += o.chars;
-        self.letters += o.letters;
-        self.poly += o.poly;
-        self.long += o.long;
-        self.mini += o.mini;
-        self.not_easy += o.not_easy;
-        self.hard2 += o.hard2;
-        self.hard3 += o.hard3;
+        self.add_times(o, 1);
     }
+
+    /// Add `k` copies of `o`.
+    fn add_times(&mut self, o: &Tally, k: u64) {
+        self.chunks += o.chunks * k;
+        self.chars += o.chars * k;
+        self.letters += o.letters * k;
+        self.poly += o.poly * k;
+        self.long += o.long * k;
+        self.mini += o.mini * k;
+        self.not_easy += o.not_easy * k;
+        self.hard2 += o.hard2 * k;
+        self.hard3 += o.hard3 * k;
+    }
+}
+
+/// One item's additive counts (its words, sentences, syllables and
+/// [`Tally`]), for the group's values on resampled items (`compare`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ItemCounts {
+    counts: Counts,
+    tally: Tally,
+}
+
+/// The columns that are functions of additive per-item counts only, so
+/// that their value on a multiset of items is the formula on the summed
+/// counts (`compare` resamples them for an interval). The others stay
+/// point values: `difficult_words` counts distinct words (a resample drawn
+/// with replacement can only lose them, as with `types`), Linsear Write
+/// reads the first 100 words of the text in its order, `text_standard` is
+/// the mode of rounded grades (Linsear's among them), and `reading_time`
+/// is a total that grows with the corpus.
+pub const BOOTSTRAPPED: &[&str] = &[
+    "flesch_reading_ease",
+    "smog_index",
+    "coleman_liau_index",
+    "automated_readability_index",
+    "dale_chall_readability_score",
+    "gunning_fog",
+    "spache_readability",
+    "mcalpine_eflaw",
+    "lix",
+    "rix",
+];
+
+/// The [`BOOTSTRAPPED`] columns of the multiset where item i appears
+/// `w[i]` times (undefined where the multiset has no words).
+pub fn resampled(items: &[ItemCounts], w: &[u32]) -> Vec<Column> {
+    let (mut c, mut t) = (Counts::default(), Tally::default());
+    for (it, &k) in items.iter().zip(w) {
+        if k > 0 {
+            let k = k as u64;
+            c.pieces += it.counts.pieces * k;
+            c.short_pieces += it.counts.short_pieces * k;
+            c.words += it.counts.words * k;
+            c.syllables += it.counts.syllables * k;
+            t.add_times(&it.tally, k);
+        }
+    }
+    if c.words == 0 {
+        return BOOTSTRAPPED
+            .iter()
+            .map(|n| Column::new(n, Val::Undefined("no words".into())))
+            .collect();
+    }
+    let f = Formulas::new(&c, &t, 0.0);
+    let values = [
+        f.flesch_reading_ease(),
+        f.smog(),
+        f.coleman_liau(),
+        f.ari(),
+        f.dale_chall(),
+        f.gunning_fog(),
+        f.spache(),
+        f.mcalpine_eflaw(),
+        f.lix(),
+        f.rix(),
+    ];
+    BOOTSTRAPPED
+        .iter()
+        .zip(values)
+        .map(|(n, v)| Column::new(n, Val::float(v)))
+        .collect()
 }
 
 /// The scan's sink: tallies each chunk and word.
@@ -225,22 +299,30 @@ pub struct State {
 impl State {
     /// Add one document, at position `key` (keys sort in corpus order).
     pub fn add(&mut self, key: u64, doc: &Doc, cx: &Context) {
+        self.add_item(key, doc, cx);
+    }
+
+    /// [`State::add`], also returning the document's own additive counts.
+    pub fn add_item(&mut self, key: u64, doc: &Doc, cx: &Context) -> ItemCounts {
         self.items += 1;
+        let mut item = ItemCounts::default();
         let mut sink = Sink {
-            tally: &mut self.tally,
+            tally: &mut item.tally,
             difficult: &mut self.difficult,
             easy: easy_words(),
             lower: String::new(),
             words: 0,
         };
-        self.counts.add_words(doc, cx.syllables, &mut sink);
+        item.counts.add_words(doc, cx.syllables, &mut sink);
         let words = sink.words;
         let text = doc.text.as_str();
         if !text.ends_with(['.', '!', '?']) {
             // the `.` the join appends (a chunk of its own in an empty item)
-            self.tally.chars += 1;
-            self.tally.chunks += text.is_empty() as u64;
+            item.tally.chars += 1;
+            item.tally.chunks += text.is_empty() as u64;
         }
+        self.counts.merge(&item.counts);
+        self.tally.merge(&item.tally);
         let beyond = self.prefix_full
             && self
                 .prefix
@@ -250,6 +332,7 @@ impl State {
             self.prefix.insert(key, (text.to_owned(), words));
             self.prune();
         }
+        item
     }
 
     /// Drop the items after the one that completes the first 100 words.
@@ -581,6 +664,46 @@ mod tests {
         let lw = get(&cols, "linsear_write_formula").as_f64().unwrap();
         assert!((lw - 1.772727272727273).abs() < 1e-12, "{lw}");
         assert_eq!(get(&cols, "text_standard"), Val::Float(6.0));
+    }
+
+    #[test]
+    fn resampled_columns_are_the_formulas_of_the_multiset() {
+        let items = [
+            "The quick brown fox jumps over the lazy dog",
+            "Dr. Smith's well-known café opened at 3.5 p.m.! Wasn't it extraordinary?",
+            "Pick up the red block, then put it down near the helicopter",
+            "-- ...",
+        ];
+        let cx = Context {
+            groups: Groups::default(),
+            syllables: Syllables::global(),
+            pipeline: None,
+            tree_style: Default::default(),
+            entropy_base: Default::default(),
+            entropy_norm: Default::default(),
+            vocabulary: false,
+            extended: Default::default(),
+        };
+        let mut s = State::default();
+        let each: Vec<ItemCounts> = items
+            .iter()
+            .enumerate()
+            .map(|(i, t)| s.add_item(i as u64, &Doc::new(*t), &cx))
+            .collect();
+        for w in [[1, 1, 1, 1], [2, 0, 1, 3], [0, 3, 0, 1], [0, 0, 1, 0]] {
+            let order: Vec<usize> = (0..4)
+                .flat_map(|i| std::iter::repeat_n(i, w[i] as usize))
+                .collect();
+            let want = columns(&items, &order);
+            let got = resampled(&each, &w);
+            assert_eq!(got.len(), BOOTSTRAPPED.len());
+            for c in &got {
+                assert_eq!(c.value, get(&want, c.name), "{} {w:?}", c.name);
+            }
+        }
+        // no words in the multiset: undefined
+        let none = resampled(&each, &[0, 0, 0, 2]);
+        assert!(none.iter().all(|c| c.value.as_f64().is_none()));
     }
 
     #[test]

@@ -21,9 +21,8 @@
 //!
 //! The appended groups computed here (`readability_all`, `lexdiv`,
 //! `diversity`) follow the fixed metrics, their point values `analyze`'s;
-//! `readability_all`'s fourteen formulas are point values (no interval
-//! yet); the columns resampling
-//! items estimates (`msttr`, `mattr`, `mtld`, `hdd`,
+//! the columns resampling items estimates (readability_all's ten formulas
+//! of additive counts, `msttr`, `mattr`, `mtld`, `hdd`,
 //! `homogenization_score_rougel`) get a bias-corrected interval, each
 //! resample recomputed by the group's own code on the resampled items in
 //! corpus order ([`Appended`]); the others are point values, and
@@ -99,7 +98,7 @@ fn collect_items(
             r.skipped_at.first().map(String::as_str).unwrap_or("?")
         );
     }
-    let appended = Appended::new(&r.accumulator, settings.groups, &settings.extended);
+    let appended = Appended::new(&r.accumulator, &table, settings.groups, &settings.extended);
     Ok((table, r.summary, appended))
 }
 

@@ -83,15 +83,20 @@ pub fn expand(spec: &str, sh: &std::path::Path) -> String {
         .replace("$N", &sh.join("nlp").display().to_string())
 }
 
-/// Every peer result of `results-diversity/` as (name, resolved spec),
-/// sorted by name: those of [`UNREADABLE`] left out after checking that
-/// `corplex analyze --metrics GROUP` still refuses them (exit 2). Fails
-/// when a result has no spec in [`SPECS`] or fewer than 14 are found.
-/// Without the `tables` feature the TSV corpora (Language-Table) are left
-/// out: that build has no TSV reader, and the default build checks them.
-pub fn peer_corpora(group: &str) -> Vec<(String, String)> {
+/// Every peer result of `results-diversity/` as (name, spec), sorted by
+/// name. The specs are [`SPECS`] resolved; each must be the one
+/// `run_diversity.sh` (which made the results) gives the corpus. A corpus
+/// of [`UNREADABLE`] is first checked to be still refused by `corplex
+/// analyze --metrics GROUP` (exit 2); its items are then extracted as the
+/// peers' `reference.py` does ([`ptb_items`]) into a text file under
+/// `tmp`, one item a line, and that file is its spec. Fails when a result
+/// has no spec or fewer than 14 are found. Without the `tables` feature
+/// the TSV corpora (Language-Table) are left out: that build has no TSV
+/// reader, and the default build checks them.
+pub fn peer_corpora(group: &str, tmp: &Path) -> Vec<(String, String)> {
     let sh = shared();
     let dir = sh.join("peers/results-diversity");
+    let script = std::fs::read_to_string(sh.join("peers/run_diversity.sh")).unwrap();
     let mut names: Vec<String> = std::fs::read_dir(&dir)
         .unwrap()
         .filter_map(|e| {
@@ -101,34 +106,105 @@ pub fn peer_corpora(group: &str) -> Vec<(String, String)> {
         .collect();
     names.sort();
     assert!(names.len() >= 14, "peer results: {names:?}");
-    for (n, spec, why) in UNREADABLE {
-        let r = corplex(&[
-            "analyze",
-            "-q",
-            "--metrics",
-            group,
-            &format!("{n}={}", expand(spec, &sh)),
-        ]);
-        assert_eq!(
-            r.status.code(),
-            Some(2),
-            "{n} is readable now ({why}): add it to SPECS"
-        );
-        names.retain(|x| x != n);
-    }
+    let in_script = |n: &str, spec: &str| {
+        let line = format!("\"{n}={}\"", spec.replace('\\', "\\\\"));
+        assert!(script.contains(&line), "{line} is not in run_diversity.sh");
+    };
     names
         .into_iter()
         .map(|n| {
+            if let Some((_, spec, why)) = UNREADABLE.iter().find(|(u, _, _)| *u == n) {
+                in_script(&n, spec);
+                let spec = expand(spec, &sh);
+                let r = corplex(&["analyze", "-q", "--metrics", group, &format!("{n}={spec}")]);
+                assert_eq!(
+                    r.status.code(),
+                    Some(2),
+                    "{n} is readable now ({why}): add it to SPECS"
+                );
+                let items = ptb_items(Path::new(&spec));
+                let f = write(tmp, &format!("{n}.txt"), items.join("\n").as_bytes());
+                return (n, f.display().to_string());
+            }
             let spec = SPECS
                 .iter()
                 .find(|(s, _)| *s == n)
                 .unwrap_or_else(|| panic!("no spec for peer result {n}.json"))
                 .1;
-            let spec = expand(spec, &sh);
-            (n, spec)
+            in_script(&n, spec);
+            (n, expand(spec, &sh))
         })
         .filter(|(_, spec)| cfg!(feature = "tables") || !spec.contains(".tsv"))
         .collect()
+}
+
+/// The items of a folder of `.mrg` files as `reference.py`'s `parse_mrg`
+/// gives them: files in name order, one item per top-level bracket, the
+/// leaves outside `-NONE-` subtrees joined by single spaces, empty items
+/// dropped.
+pub fn ptb_items(dir: &Path) -> Vec<String> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_file())
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no .mrg files in {}", dir.display());
+    let mut items = Vec::new();
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap();
+        // tokens: brackets and atoms (nltk's `[^\s()]+`)
+        let mut toks = Vec::new();
+        let mut atom = String::new();
+        for c in text.chars() {
+            if c == '(' || c == ')' || c.is_whitespace() {
+                if !atom.is_empty() {
+                    toks.push(std::mem::take(&mut atom));
+                }
+                if !c.is_whitespace() {
+                    toks.push(c.to_string());
+                }
+            } else {
+                atom.push(c);
+            }
+        }
+        // labels of the open nodes; the atom after `(` is its label
+        let mut labels: Vec<String> = Vec::new();
+        let mut leaves: Vec<&str> = Vec::new();
+        let mut i = 0;
+        while i < toks.len() {
+            match toks[i].as_str() {
+                "(" => {
+                    let label = match toks.get(i + 1).map(String::as_str) {
+                        Some("(") | Some(")") | None => String::new(),
+                        Some(l) => {
+                            i += 1;
+                            l.to_string()
+                        }
+                    };
+                    labels.push(label);
+                }
+                ")" => {
+                    labels.pop().expect("balanced brackets");
+                    if labels.is_empty() {
+                        let item = leaves.join(" ");
+                        if !item.trim().is_empty() {
+                            items.push(item.trim().to_string());
+                        }
+                        leaves.clear();
+                    }
+                }
+                leaf => {
+                    if !labels.iter().any(|l| l == "-NONE-") {
+                        leaves.push(leaf);
+                    }
+                }
+            }
+            i += 1;
+        }
+        assert!(labels.is_empty(), "{}: unbalanced brackets", f.display());
+    }
+    items
 }
 
 /// The peer result `results-diversity/NAME.json`.

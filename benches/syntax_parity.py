@@ -6,7 +6,7 @@ the default) on every corpus of ../shared/peers/results/ and prints the
 README's parity table (corplex depth / spaCy depth, and the entropy
 differences in bits). Usage, from the repository root:
 
-    python3 benches/syntax_parity.py [--bin target/release/corplex] [--shared ../shared]
+    python3 benches/syntax_parity.py [--bin target/release/corplex] [--shared ../shared] [--syntax fast|accurate]
 
 CORPLEX_MODELS picks the models, as for corplex itself.
 """
@@ -36,6 +36,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="target/release/corplex")
     ap.add_argument("--shared", default="../shared")
+    ap.add_argument("--syntax", default="fast", choices=["fast", "accurate"])
     a = ap.parse_args()
     sh = os.path.abspath(a.shared)
     print("| corpus | depth corplex / spaCy | Δ | ΔH NN | ΔH VB | ΔH AD |")
@@ -43,7 +44,8 @@ def main():
     for name, spec in SPECS:
         spec = spec.replace("$S", f"{sh}/corpora").replace("$N", f"{sh}/nlp")
         out = subprocess.run(
-            [a.bin, "analyze", "--json", "-q", "--metrics", "syntax,entropy", f"{name}={spec}"],
+            [a.bin, "analyze", "--json", "-q", "--metrics", "syntax,entropy",
+             "--syntax", a.syntax, f"{name}={spec}"],
             check=True, capture_output=True, text=True).stdout
         ours = json.loads(out)["corpora"][0]
         with open(f"{sh}/peers/results/{name}.json") as f:

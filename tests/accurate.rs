@@ -425,3 +425,64 @@ fn weights_that_do_not_match_the_config_are_exit_2() {
         &["model.safetensors", "F32", "expected F16"],
     );
 }
+
+/// The shipped model (`models/accurate/`, loaded by default) on the first
+/// 300 sentences of EWT test and Atis test (gold tokens): a regression
+/// bound a few points under the scores measured when it was committed
+/// (models/README.md gives the full test sets' scores). Both sets are
+/// held out from its training and model selection.
+#[test]
+fn the_shipped_model_loads_by_default_and_parses_held_out_sentences() {
+    let tmp = tempfile::tempdir().unwrap();
+    let n = nlp();
+    for (set, file, upos_min, uas_min) in [
+        (
+            "ewt",
+            "ud_english_ewt/en_ewt-ud-test.conllu",
+            SHIPPED_EWT.0,
+            SHIPPED_EWT.1,
+        ),
+        (
+            "atis",
+            "ud_english_atis/en_atis-ud-test.conllu",
+            SHIPPED_ATIS.0,
+            SHIPPED_ATIS.1,
+        ),
+    ] {
+        let f = head(
+            &n.join(file),
+            300,
+            &tmp.path().join(format!("{set}.conllu")),
+        );
+        let o = corplex(&[
+            "syntax",
+            "eval",
+            "--json",
+            "--conllu",
+            f.to_str().unwrap(),
+            "--syntax",
+            "accurate",
+        ]);
+        assert!(o.status.success(), "{set}: {}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let (upos, uas) = (v["upos"].as_f64().unwrap(), v["uas"].as_f64().unwrap());
+        assert!(
+            upos >= upos_min && uas >= uas_min,
+            "{set}: UPOS {upos} (≥ {upos_min}), UAS {uas} (≥ {uas_min})"
+        );
+    }
+    // the shipped folder is the documented one, f16 and within 60 MB
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/accurate");
+    let size = std::fs::metadata(dir.join("model.safetensors"))
+        .unwrap()
+        .len();
+    assert!(size <= 60 << 20, "{size} bytes");
+    let cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["format"], model::FORMAT);
+}
+
+/// Regression bounds (UPOS, UAS) of the shipped model on the first 300
+/// sentences of EWT test and Atis test.
+const SHIPPED_EWT: (f64, f64) = (95.0, 88.0);
+const SHIPPED_ATIS: (f64, f64) = (97.0, 92.0);

@@ -34,6 +34,7 @@ fn every_shared_corpus_matches_lexicalrichness() {
     let names: Vec<&String> = corpora.iter().map(|(n, _)| n).collect();
     assert_eq!(ours.len(), names.len());
     let mut checked = 0;
+    let mut worst = (0.0f64, String::new());
     for (o, n) in ours.iter().zip(&names) {
         assert_eq!(o["corpus"], n.as_str());
         let peer = peer_result(n);
@@ -48,6 +49,14 @@ fn every_shared_corpus_matches_lexicalrichness() {
                         (a - b).abs() <= 1e-6 * b.abs(),
                         "{n}: {col} {a} vs lexicalrichness {b}"
                     );
+                    let rel = if b == 0.0 {
+                        a.abs()
+                    } else {
+                        (a - b).abs() / b.abs()
+                    };
+                    if rel > worst.0 {
+                        worst = (rel, format!("{n} {col}"));
+                    }
                     checked += 1;
                 }
                 (None, None) => {
@@ -76,6 +85,7 @@ fn every_shared_corpus_matches_lexicalrichness() {
         }
     }
     assert_eq!(checked, names.len() * PEER_KEYS.len());
+    eprintln!("largest relative difference: {:e} ({})", worst.0, worst.1);
 }
 
 #[test]

@@ -149,8 +149,12 @@ impl Prepared {
 /// The group's columns for `items` in corpus order; pairwise measures on
 /// at most `pairs_max` items (a sample drawn with `seed` above it).
 pub fn compute(items: &[&str], pairs_max: usize, seed: u64) -> Vec<Column> {
-    let mut cols = base_columns(items, seed);
-    let (homog_val, homog_items) = match homogenization::homogenization(items, pairs_max, seed) {
+    // homogenization beside the others: xz, single-threaded, bounds the rest
+    let (mut cols, homog) = rayon::join(
+        || base_columns(items, seed),
+        || homogenization::homogenization(items, pairs_max, seed),
+    );
+    let (homog_val, homog_items) = match homog {
         Ok(h) => (round3(Val::float(h.score)), Val::Int(h.items as u64)),
         Err(why) => (Val::Undefined(why.clone()), Val::Undefined(why)),
     };

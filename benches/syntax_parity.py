@@ -6,7 +6,7 @@ the default) on every corpus of ../shared/peers/results/ and prints the
 README's parity table (corplex depth / spaCy depth, and the entropy
 differences in bits). Usage, from the repository root:
 
-    python3 benches/syntax_parity.py [--bin target/release/corplex] [--shared ../shared] [--syntax fast|accurate]
+    python3 benches/syntax_parity.py [--bin target/release/corplex] [--shared ../shared] [--syntax fast|accurate] [--only a,b]
 
 CORPLEX_MODELS picks the models, as for corplex itself.
 """
@@ -37,11 +37,15 @@ def main():
     ap.add_argument("--bin", default="target/release/corplex")
     ap.add_argument("--shared", default="../shared")
     ap.add_argument("--syntax", default="fast", choices=["fast", "accurate"])
+    ap.add_argument("--only", default="", help="comma list of corpus names (default: all)")
     a = ap.parse_args()
     sh = os.path.abspath(a.shared)
     print("| corpus | depth corplex / spaCy | Δ | ΔH NN | ΔH VB | ΔH AD |")
     print("|---|---|---|---|---|---|")
+    only = set(filter(None, a.only.split(",")))
     for name, spec in SPECS:
+        if only and name not in only:
+            continue
         spec = spec.replace("$S", f"{sh}/corpora").replace("$N", f"{sh}/nlp")
         out = subprocess.run(
             [a.bin, "analyze", "--json", "-q", "--metrics", "syntax,entropy",

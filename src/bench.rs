@@ -56,6 +56,8 @@ pub struct BenchConfig {
     pub out: Option<PathBuf>,
     /// Time both tools as whole processes (start-up included), textstat only.
     pub whole_process: bool,
+    /// The syntax pipeline corplex runs.
+    pub pipeline: crate::syntax::PipelineChoice,
 }
 
 /// The tool corplex is timed against.
@@ -331,6 +333,7 @@ pub fn run(args: &BenchConfig) -> Result<()> {
     };
     let settings = Settings {
         groups,
+        pipeline: args.pipeline.clone(),
         ..Default::default()
     };
     let mut rows = Vec::new();

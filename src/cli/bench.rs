@@ -40,24 +40,29 @@ pub struct BenchArgs {
     /// spawned alternately (textstat only).
     #[arg(long)]
     pub whole_process: bool,
+    /// The syntax pipeline corplex runs (`--peer spacy`).
+    #[command(flatten)]
+    pub syntax: super::accurate::SyntaxArgs,
 }
 
-impl From<BenchArgs> for BenchConfig {
-    fn from(a: BenchArgs) -> Self {
-        BenchConfig {
-            specs: a.specs,
-            data: a.data,
-            python: a.python,
-            peers: a.peers,
-            repeat: a.repeat,
-            peer: a.peer,
-            out: a.out,
-            whole_process: a.whole_process,
-        }
+impl BenchArgs {
+    /// The library's configuration of these flags.
+    pub fn config(self) -> Result<BenchConfig> {
+        Ok(BenchConfig {
+            pipeline: self.syntax.choice("perceptron")?,
+            specs: self.specs,
+            data: self.data,
+            python: self.python,
+            peers: self.peers,
+            repeat: self.repeat,
+            peer: self.peer,
+            out: self.out,
+            whole_process: self.whole_process,
+        })
     }
 }
 
 /// Run `corplex bench`.
 pub fn run(args: BenchArgs) -> Result<()> {
-    crate::bench::run(&args.into())
+    crate::bench::run(&args.config()?)
 }

@@ -120,23 +120,26 @@ fn lima_depth_and_entropy_match_spacy() {
 #[cfg(feature = "tables")] // TSV/CSV
 fn language_table_depth_matches_spacy() {
     let lt = "$S/language_table/sim_instructions_block4.tsv,$S/language_table/sim_instructions_block8.tsv,$S/language_table/sim_instructions_nchoosek.tsv";
-    // depth meets ±0.10; the AD entropy is 0.35 bits low (spaCy tags
-    // "left"/"right"/"top" differently): a regression bound, not the target
-    check("lt_sim", lt, 0.10, 0.40);
+    // The fast models are uptrained on the accurate pipeline's parses of
+    // robot commands, and follow it here: depth −0.24 and NN entropy −0.34
+    // bits from spaCy (the accurate model, on a seeded sample of 1,500
+    // items: depth 4.48 where the fast models before gave 4.65, spaCy's
+    // value on the whole corpus). A regression bound on the measured gap,
+    // not the target (README, syntax parity).
+    check("lt_sim", lt, 0.30, 0.40);
 }
 
 #[test]
 fn rt1_is_within_the_known_gap() {
-    // RT-1 commands with the EWT + Atis models: depth +0.22 and VB entropy
-    // +0.85 bits from spaCy (the EWT-only models: +0.26, +0.37). The tagger
-    // now tags imperative `place`/`move` as verbs as UD does, and wrongly
-    // `into`/`near`; spaCy finds 155 verb tokens of 7 types. A regression
-    // bound on the measured gap, not the target (README, syntax parity).
+    // RT-1 commands with the uptrained models: depth −0.09 and every
+    // entropy within 0.11 bits of spaCy's (before uptraining: depth +0.22,
+    // VB +0.85 bits, the tagger tagging `into`/`near` as verbs). A
+    // regression bound on the measured gap (README, syntax parity).
     check(
         "rt1",
         "$S/rt1/fractal20220817_instructions_multinet.txt",
-        0.35,
-        0.90,
+        0.15,
+        0.15,
     );
 }
 

@@ -5,7 +5,8 @@
 //! previous predicted tags and their combinations with the word, and the
 //! coarse and fine word classes ([`super::clusters`]) of the word and its
 //! neighbours when the tagger was trained with clusters. Frequent
-//! unambiguous words are tagged from a tag dictionary.
+//! unambiguous words are tagged from a tag dictionary, and backticks as
+//! the opening quote (see [`is_backticks`]).
 
 use std::time::Instant;
 
@@ -209,7 +210,23 @@ pub struct EpochScore {
     pub dev_xpos: f64,
 }
 
+/// Whether `w` is one or more backticks: PTB's opening quote (`` ` ``,
+/// ` `` `), and Markdown's code delimiter. The treebanks have 3 of them
+/// (EWT), so a learned tagger guesses their tag; the few in training are
+/// all `PUNCT`/` `` `, and so is every one here.
+fn is_backticks(w: &str) -> bool {
+    !w.is_empty() && w.bytes().all(|b| b == b'`')
+}
+
 impl Tagger {
+    /// The class of PTB's opening quote (` `` `, `PUNCT`), if trained.
+    fn opening_quote(&self) -> Option<u16> {
+        self.classes
+            .iter()
+            .position(|(x, u)| x == "``" && u == "PUNCT")
+            .map(|c| c as u16)
+    }
+
     /// Tag a sentence: class indices.
     pub fn tag(&self, words: &[&str]) -> Vec<u16> {
         let toks = prepare(words, &self.clusters);
@@ -218,8 +235,13 @@ impl Tagger {
         let mut out: Vec<u16> = Vec::with_capacity(words.len());
         let mut feats = Vec::with_capacity(32);
         let mut scores = Vec::with_capacity(self.classes.len());
+        let quote = self.opening_quote();
         for i in 0..toks.len() {
             if let Some(&c) = self.tagdict.get(words[i]) {
+                out.push(c);
+                continue;
+            }
+            if let Some(c) = quote.filter(|_| is_backticks(words[i])) {
                 out.push(c);
                 continue;
             }

@@ -9,7 +9,8 @@ mod common;
 use std::collections::{BTreeSet, HashMap};
 
 use common::{
-    analyze_csv_row, analyze_json, corplex, peer_corpora, peer_result, report_of, shared, write,
+    analyze_csv_row, analyze_json, compare_json, corplex, peer_corpora, peer_result, report_of,
+    shared, write,
 };
 
 /// Our column → the package's key in `diversity.values` and the tolerance.
@@ -323,30 +324,13 @@ fn report_has_the_dataset_diversity_table_csv_and_plot() {
 
 #[test]
 fn compare_gives_an_interval_for_homogenization_only() {
-    let sh = shared();
     let d = tempfile::tempdir().unwrap();
-    let new = write(
+    let (v, csv) = compare_json(
         d.path(),
-        "new.txt",
         b"pick up the red block\nplace the red block in the green bowl\npick up the green block\nput the bowl on the table\n",
-    );
-    let out_dir = d.path().join("cmp");
-    let r = corplex(&[
-        "compare",
-        new.to_str().unwrap(),
-        "--against",
         "rt1",
-        "--data",
-        sh.join("corpora").to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--bootstrap",
-        "200",
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
-            .unwrap();
+        200,
+    );
     let rt1 = &v["corpora"][1]["metrics"];
     // the point values are analyze's (the package's, see the parity test)
     let peer = peer_result("rt1");
@@ -379,7 +363,6 @@ fn compare_gives_an_interval_for_homogenization_only() {
         assert!(rt1[col][0].is_number(), "{col}");
         assert!(rt1[col][1].is_null(), "{col}");
     }
-    let csv = std::fs::read_to_string(out_dir.join("compare.csv")).unwrap();
     assert!(
         csv.lines()
             .any(|l| l.starts_with("rt1,raw,homogenization_score_rougel,")),

@@ -5,7 +5,8 @@
 
 mod common;
 use common::{
-    analyze_csv_row, analyze_json, corplex, peer_corpora, peer_result, report_of, shared, write,
+    analyze_csv_row, analyze_json, compare_json, peer_corpora, peer_result, report_of, shared,
+    write,
 };
 
 /// Our column → the package's key in `lexdiv.values`.
@@ -202,28 +203,12 @@ fn report_has_the_lexical_diversity_table_at_a_common_size() {
 fn compare_gives_lexdiv_values_and_intervals_where_resampling_is_meaningful() {
     let sh = shared();
     let d = tempfile::tempdir().unwrap();
-    let new = write(
+    let (v, csv) = compare_json(
         d.path(),
-        "new.txt",
         b"pick up the red block\nplace the red block in the green bowl\n",
-    );
-    let out_dir = d.path().join("cmp");
-    let r = corplex(&[
-        "compare",
-        new.to_str().unwrap(),
-        "--against",
         "lima",
-        "--data",
-        sh.join("corpora").to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--bootstrap",
-        "50",
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
-            .unwrap();
+        50,
+    );
     let lima = &v["corpora"][1]["metrics"];
     // the point values are analyze's (lexicalrichness's, see the parity test)
     let peer: serde_json::Value = serde_json::from_str(
@@ -253,7 +238,6 @@ fn compare_gives_lexdiv_values_and_intervals_where_resampling_is_meaningful() {
     }
     // compare's own types_at_n (corplex tokens, common N) is kept
     assert!(v["types_at_n_tokens"].as_u64().unwrap() <= 13);
-    let csv = std::fs::read_to_string(out_dir.join("compare.csv")).unwrap();
     assert!(csv.lines().any(|l| l.starts_with("lima,raw,hdd,")), "{csv}");
     assert_eq!(
         csv.lines().filter(|l| l.contains(",types_at_n,")).count(),

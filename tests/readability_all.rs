@@ -12,7 +12,7 @@
 //! them one per line and analyses that file. A missing file fails the test.
 
 mod common;
-use common::{analyze_json, corplex, peer_corpora, shared, write};
+use common::{analyze_json, compare_json, corplex, peer_corpora, shared, write};
 
 /// The group's columns, as issue 19 names them.
 const COLUMNS: &[&str] = &[
@@ -230,28 +230,12 @@ fn same_values_whatever_the_thread_count() {
 fn compare_gives_intervals_to_the_formulas_of_additive_counts_only() {
     let sh = shared();
     let d = tempfile::tempdir().unwrap();
-    let new = write(
+    let (v, csv) = compare_json(
         d.path(),
-        "new.txt",
         b"pick up the red block\nplace the red block in the green bowl\nmove the extraordinary sponge to the left\n",
-    );
-    let out_dir = d.path().join("cmp");
-    let r = corplex(&[
-        "compare",
-        new.to_str().unwrap(),
-        "--against",
         "lima",
-        "--data",
-        sh.join("corpora").to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--bootstrap",
-        "60",
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
-            .unwrap();
+        60,
+    );
     let lima = &v["corpora"][1]["metrics"];
     // the point values are analyze's, so textstat's (see the parity test)
     let peer: serde_json::Value = serde_json::from_str(
@@ -265,18 +249,7 @@ fn compare_gives_intervals_to_the_formulas_of_additive_counts_only() {
     }
     // the ten formulas of additive counts: an interval around the value
     // (LIMA's items differ, so it is not a point)
-    for col in [
-        "flesch_reading_ease",
-        "smog_index",
-        "coleman_liau_index",
-        "automated_readability_index",
-        "dale_chall_readability_score",
-        "gunning_fog",
-        "spache_readability",
-        "mcalpine_eflaw",
-        "lix",
-        "rix",
-    ] {
+    for col in corplex::metrics::readability_all::BOOTSTRAPPED {
         let x = lima[col][0].as_f64().unwrap();
         let ci = lima[col][1]
             .as_array()
@@ -296,7 +269,6 @@ fn compare_gives_intervals_to_the_formulas_of_additive_counts_only() {
     // the new corpus: intervals too (its three items differ)
     let new_fre = &v["corpora"][0]["metrics"]["flesch_reading_ease"];
     assert!(new_fre[0].is_f64(), "{new_fre}");
-    let csv = std::fs::read_to_string(out_dir.join("compare.csv")).unwrap();
     assert!(
         csv.lines().any(|l| l.starts_with("lima,raw,smog_index,")),
         "{csv}"

@@ -593,8 +593,9 @@ mod tests {
     use super::*;
     use crate::metrics::Groups;
 
-    fn columns(items: &[&str], order: &[usize]) -> Vec<Column> {
-        let cx = Context {
+    /// A context with no pipeline (the group needs none).
+    fn cx() -> Context<'static> {
+        Context {
             groups: Groups::default(),
             syllables: Syllables::global(),
             pipeline: None,
@@ -603,7 +604,11 @@ mod tests {
             entropy_norm: Default::default(),
             vocabulary: false,
             extended: Default::default(),
-        };
+        }
+    }
+
+    fn columns(items: &[&str], order: &[usize]) -> Vec<Column> {
+        let cx = cx();
         // two states fed in the given order, merged
         let (mut a, mut b) = (State::default(), State::default());
         for (n, &i) in order.iter().enumerate() {
@@ -674,16 +679,7 @@ mod tests {
             "Pick up the red block, then put it down near the helicopter",
             "-- ...",
         ];
-        let cx = Context {
-            groups: Groups::default(),
-            syllables: Syllables::global(),
-            pipeline: None,
-            tree_style: Default::default(),
-            entropy_base: Default::default(),
-            entropy_norm: Default::default(),
-            vocabulary: false,
-            extended: Default::default(),
-        };
+        let cx = cx();
         let mut s = State::default();
         let each: Vec<ItemCounts> = items
             .iter()

@@ -207,6 +207,36 @@ pub fn ptb_items(dir: &Path) -> Vec<String> {
     items
 }
 
+/// `corplex compare NEW --against AGAINST --bootstrap B` on the shared
+/// corpora, NEW being `new` written to a file under `dir`: compare.json
+/// parsed, and compare.csv.
+pub fn compare_json(
+    dir: &Path,
+    new: &[u8],
+    against: &str,
+    bootstrap: u32,
+) -> (serde_json::Value, String) {
+    let f = write(dir, "new.txt", new);
+    let out_dir = dir.join("cmp");
+    let r = corplex(&[
+        "compare",
+        f.to_str().unwrap(),
+        "--against",
+        against,
+        "--data",
+        shared().join("corpora").to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--bootstrap",
+        &bootstrap.to_string(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v = serde_json::from_str(&std::fs::read_to_string(out_dir.join("compare.json")).unwrap())
+        .unwrap();
+    let csv = std::fs::read_to_string(out_dir.join("compare.csv")).unwrap();
+    (v, csv)
+}
+
 /// The peer result `results-diversity/NAME.json`.
 pub fn peer_result(name: &str) -> serde_json::Value {
     let p = shared().join(format!("peers/results-diversity/{name}.json"));

@@ -129,8 +129,16 @@ impl Params {
 
     /// The probability that a pair of Jaccard `j` shares no band.
     pub fn miss_probability(&self, j: f64) -> f64 {
-        (1.0 - j.powi(self.rows as i32)).powi(self.bands as i32)
+        pow(1.0 - pow(j, self.rows), self.bands)
     }
+}
+
+/// `x^n` by `n` multiplications in order: the same double in every build
+/// (`powi` is folded at compile time in some builds and not in others,
+/// with a different last bit, which made the CLI and the Python module
+/// disagree).
+fn pow(x: f64, n: usize) -> f64 {
+    (0..n).fold(1.0, |a, _| a * x)
 }
 
 /// Estimated Jaccard of two signatures: the share of equal slots.

@@ -62,6 +62,7 @@ fn tiny_encoder(dir: &Path) {
             train: vec![],
             dev: vec![],
         },
+        tokenizer: None,
     };
     let mut t = HashMap::new();
     let mut state = 12345u64;
@@ -196,12 +197,22 @@ fn tiny_model() -> &'static Path {
     .1
 }
 
+/// A copy of the tiny model in `to/m`, its config naming the encoder's
+/// tokenizer by absolute path (the recorded one is relative to the folder).
 fn copy_model(to: &Path) -> PathBuf {
     let dst = to.join("m");
     std::fs::create_dir_all(&dst).unwrap();
-    for f in ["config.json", "model.safetensors", "tokenizer.json"] {
-        std::fs::copy(tiny_model().join(f), dst.join(f)).unwrap();
-    }
+    std::fs::copy(
+        tiny_model().join("model.safetensors"),
+        dst.join("model.safetensors"),
+    )
+    .unwrap();
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tiny_model().join("config.json")).unwrap()).unwrap();
+    let tok = tiny_model().join(cfg["tokenizer"].as_str().expect("tokenizer recorded"));
+    assert!(tok.is_file(), "{}", tok.display());
+    cfg["tokenizer"] = tok.canonicalize().unwrap().display().to_string().into();
+    std::fs::write(dst.join("config.json"), cfg.to_string()).unwrap();
     dst
 }
 
@@ -328,11 +339,18 @@ fn a_missing_model_folder_or_file_is_exit_2_naming_it() {
     let tmp = tempfile::tempdir().unwrap();
     let gone = tmp.path().join("nothing");
     assert_exit2(&eval_with(&gone), &["nothing", "config.json"]);
-    for f in ["config.json", "model.safetensors", "tokenizer.json"] {
+    for f in ["config.json", "model.safetensors"] {
         let m = copy_model(&tmp.path().join(f));
         std::fs::remove_file(m.join(f)).unwrap();
         assert_exit2(&eval_with(&m), &[f, "missing"]);
     }
+    // the tokenizer the config names
+    let m = copy_model(&tmp.path().join("tok"));
+    let cfg = std::fs::read_to_string(m.join("config.json")).unwrap();
+    let mut cfg: serde_json::Value = serde_json::from_str(&cfg).unwrap();
+    cfg["tokenizer"] = "gone/tokenizer.json".into();
+    std::fs::write(m.join("config.json"), cfg.to_string()).unwrap();
+    assert_exit2(&eval_with(&m), &["gone/tokenizer.json", "missing"]);
     // analyze too, and --syntax-model needs --syntax accurate
     let t = common::write(tmp.path(), "t.txt", b"go left.\n");
     let o = corplex(&[

@@ -6,7 +6,8 @@
 //!   settings);
 //! - `model.safetensors`: the weights (f16), names and shapes as
 //!   [`model::tensor_shapes`] gives them for the config;
-//! - `tokenizer.json`: the encoder's WordPiece tokenizer.
+//! - the encoder's WordPiece `tokenizer.json`, named by the config's
+//!   `tokenizer` (relative to the folder), else `tokenizer.json` in it.
 //!
 //! Files: [`model`] (the network), [`train`] (fine-tuning), [`mst`] (the
 //! tree decoder, Chu–Liu/Edmonds with one root). Loading checks every file
@@ -230,7 +231,7 @@ mod load {
             if !dir.is_dir() {
                 return Err(bad(
                     dir,
-                    "no accurate model folder here (expected config.json, model.safetensors, tokenizer.json; see models/README.md)",
+                    "no accurate model folder here (expected config.json and model.safetensors; see models/README.md)",
                 ));
             }
             let config = read_config(&dir.join("config.json"))?;
@@ -250,7 +251,8 @@ mod load {
                 .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
                 .collect::<candle_core::Result<HashMap<_, _>>>()
                 .map_err(crate::nn::cerr)?;
-            let (tok, [cls, sep, pad, unk]) = tokenizer(&dir.join("tokenizer.json"))?;
+            let tok_path = dir.join(config.tokenizer.as_deref().unwrap_or("tokenizer.json"));
+            let (tok, [cls, sep, pad, unk]) = tokenizer(&tok_path)?;
             let net = Biaffine::from_tensors(config, &w).map_err(crate::nn::cerr)?;
             Ok(Accurate::new(net, tok, [cls, sep, pad, unk], dev))
         }

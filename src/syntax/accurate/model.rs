@@ -145,6 +145,11 @@ pub struct AccurateConfig {
     pub labels: Vec<String>,
     /// How the weights were trained.
     pub train: TrainSettings,
+    /// The encoder's WordPiece `tokenizer.json`, relative to the model
+    /// folder (or absolute); the model folder's own `tokenizer.json` when
+    /// absent. Training records the encoder's file instead of copying it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tokenizer: Option<String>,
 }
 
 /// The `format` of an accurate model's `config.json`.

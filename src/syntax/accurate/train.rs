@@ -213,7 +213,7 @@ impl Params {
 }
 
 /// Fine-tune and save the best epoch into `out` (config.json,
-/// model.safetensors in f16, tokenizer.json).
+/// model.safetensors in f16; the config names the encoder's tokenizer).
 pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
     if a.epochs == 0 || a.batch_size == 0 || a.checkpoint_every == 0 {
         return Err(Error::Usage(
@@ -288,6 +288,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
             train: a.train.iter().map(|p| p.display().to_string()).collect(),
             dev: a.dev.iter().map(|p| p.display().to_string()).collect(),
         },
+        tokenizer: Some(relative_to(&a.out, &tok_path)?),
     };
     let mut config = config;
     if config.xpos.is_empty() || config.labels.is_empty() {
@@ -556,7 +557,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
         let score = upos + las;
         if state.best.is_none_or(|(b, _)| score > b) {
             state.best = Some((score, sc.epoch));
-            save_model(&a.out, &config, &p.tensors(), &tok_path)?;
+            save_model(&a.out, &config, &p.tensors())?;
             eprintln!("corplex: saved {} (epoch {})", a.out.display(), sc.epoch);
         }
         state.history.push(sc);
@@ -631,22 +632,33 @@ fn checkpoint(dir: &Path, p: &Params, state: &State) -> Result<()> {
     crate::io::write_json(&dir.join("state.json"), state)
 }
 
-/// Write the model folder: config.json, f16 weights, the tokenizer.
-fn save_model(
-    out: &Path,
-    config: &AccurateConfig,
-    t: &HashMap<String, Tensor>,
-    tok: &Path,
-) -> Result<()> {
+/// Write the model folder: config.json and the f16 weights (the config
+/// names the encoder's tokenizer).
+fn save_model(out: &Path, config: &AccurateConfig, t: &HashMap<String, Tensor>) -> Result<()> {
     let cpu: HashMap<String, Tensor> = t
         .iter()
         .map(|(k, v)| Ok((k.clone(), v.to_device(&Device::Cpu)?)))
         .collect::<candle_core::Result<_>>()
         .map_err(crate::nn::cerr)?;
     save_f16(&out.join("model.safetensors"), &cpu)?;
-    crate::io::write_json(&out.join("config.json"), config)?;
-    let bytes = std::fs::read(tok).map_err(|e| Error::io(tok, e))?;
-    crate::io::write_atomic(&out.join("tokenizer.json"), &bytes)
+    crate::io::write_json(&out.join("config.json"), config)
+}
+
+/// `target` as a path relative to folder `base` (created if missing), both
+/// resolved first, so that the model folder finds the file wherever the
+/// two sit together (`models/accurate` and `../shared` beside a clone).
+fn relative_to(base: &Path, target: &Path) -> Result<String> {
+    std::fs::create_dir_all(base).map_err(|e| Error::io(base, e))?;
+    let b = base.canonicalize().map_err(|e| Error::io(base, e))?;
+    let t = target.canonicalize().map_err(|e| Error::io(target, e))?;
+    let (b, t): (Vec<_>, Vec<_>) = (b.components().collect(), t.components().collect());
+    let common = b.iter().zip(&t).take_while(|(x, y)| x == y).count();
+    let mut rel = PathBuf::new();
+    for _ in common..b.len() {
+        rel.push("..");
+    }
+    rel.extend(&t[common..]);
+    Ok(rel.display().to_string())
 }
 
 /// UPOS, XPOS, UAS and LAS (percent) of a pipeline on gold-tokenized

@@ -2,7 +2,8 @@
 """Depth and POS-family entropy of corplex against spaCy en_core_web_sm.
 
 Runs `corplex analyze --json --metrics syntax,entropy` (tree style spacy,
-the default) on every corpus of ../shared/peers/results/ and prints the
+the default) on every corpus of the peers' run_diversity.sh (the specs
+their results were made from; the PTB tree folder left out) and prints the
 README's parity table (corplex depth / spaCy depth, and the entropy
 differences in bits). Usage, from the repository root:
 
@@ -15,21 +16,20 @@ import json
 import os
 import subprocess
 
-SPECS = [
-    ("rt1", "$S/rt1/fractal20220817_instructions_multinet.txt"),
-    ("bridge", "$S/bridge/bridge_oxe_instructions_multinet.txt"),
-    ("lt_sim", "$S/language_table/sim_instructions_block4.tsv,$S/language_table/sim_instructions_block8.tsv,$S/language_table/sim_instructions_nchoosek.tsv"),
-    ("language_table_play", "$S/language_table/play_instructions.tsv"),
-    ("robovqa_gt_answers", "$S/robovqa/robovqa_gt_answers_400.jsonl#gt_answer"),
-    ("lima_output", "$S/lima/lima.json#output"),
-    ("lima_instruction", "$S/lima/lima.json#instruction"),
-    ("lima_all", "$S/lima/lima.json#*"),
-    ("lima_test_prompts", "$S/lima/lima_test.jsonl#conversations.0"),
-    ("openx_misc", "$S/openx_misc/openx_other_instructions_multinet.jsonl#instruction"),
-    ("cost_sample_commands", "$S/cost/OUTPUT_SAMPLES.md#Command= (.*)"),
-    ("cost_sample_steps", r"$S/cost/OUTPUT_SAMPLES.md#Step \d+\. (.*?) \(ACTION"),
-    ("ud_ewt", "$N/ud_english_ewt/en_ewt-ud-train.conllu,$N/ud_english_ewt/en_ewt-ud-dev.conllu,$N/ud_english_ewt/en_ewt-ud-test.conllu"),
-]
+def peer_specs(shared):
+    """(name, spec) of the peers' `run_diversity.sh`, with $S and $N resolved."""
+    with open(f"{shared}/peers/run_diversity.sh") as f:
+        script = f.read()
+    block = script.split("specs=(", 1)[1].split("\n)", 1)[0]
+    out = []
+    for line in block.splitlines():
+        line = line.strip().strip('"')
+        if line:
+            name, spec = line.split("=", 1)
+            spec = spec.replace("\\\\", "\\")
+            spec = spec.replace("$S", f"{shared}/corpora").replace("$N", f"{shared}/nlp")
+            out.append((name, spec))
+    return out
 
 
 def main():
@@ -43,10 +43,11 @@ def main():
     print("| corpus | depth corplex / spaCy | Δ | ΔH NN | ΔH VB | ΔH AD |")
     print("|---|---|---|---|---|---|")
     only = set(filter(None, a.only.split(",")))
-    for name, spec in SPECS:
+    for name, spec in peer_specs(sh):
         if only and name not in only:
             continue
-        spec = spec.replace("$S", f"{sh}/corpora").replace("$N", f"{sh}/nlp")
+        if os.path.isdir(spec):
+            continue  # ptb_sample: a folder of .mrg trees, which corplex does not read
         out = subprocess.run(
             [a.bin, "analyze", "--json", "-q", "--metrics", "syntax,entropy",
              "--syntax", a.syntax, f"{name}={spec}"],

@@ -235,13 +235,15 @@ impl Tagger {
         let mut out: Vec<u16> = Vec::with_capacity(words.len());
         let mut feats = Vec::with_capacity(32);
         let mut scores = Vec::with_capacity(self.classes.len());
-        let quote = self.opening_quote();
         for i in 0..toks.len() {
             if let Some(&c) = self.tagdict.get(words[i]) {
                 out.push(c);
                 continue;
             }
-            if let Some(c) = quote.filter(|_| is_backticks(words[i])) {
+            if let Some(c) = is_backticks(words[i])
+                .then(|| self.opening_quote())
+                .flatten()
+            {
                 out.push(c);
                 continue;
             }

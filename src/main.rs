@@ -10,6 +10,7 @@ fn main() {
     }
     let cli = corplex::cli::Cli::parse();
     quiet_on_closed_pipe(&cli.command);
+    serial_candle_elementwise(&cli.command);
     if let Err(e) = corplex::cli::run(cli) {
         eprintln!("corplex: error: {e}");
         std::process::exit(e.exit_code());
@@ -56,4 +57,18 @@ fn quiet_on_closed_pipe(command: &corplex::cli::Command) {
     }
     #[cfg(not(unix))]
     let _ = network;
+}
+
+/// The accurate syntax pipeline's inference runs faster with candle's
+/// element-wise kernels on the calling thread (`CANDLE_NUM_THREADS=1`;
+/// matrix products stay parallel on rayon's pool): candle's pool for those
+/// kernels takes one call at a time, so the analysis threads queued on it
+/// and its spinning workers took cores from them. Measured on 2 cores: the
+/// first 200 LIMA records in 29.6 s instead of 34.8 s, EWT test sentences
+/// 8% faster. A value the user set is kept.
+fn serial_candle_elementwise(command: &corplex::cli::Command) {
+    if command.runs_accurate() && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // Before any other thread exists (set_var is not thread-safe).
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
 }

@@ -506,3 +506,42 @@ fn the_shipped_model_loads_by_default_and_parses_held_out_sentences() {
 /// 96.54 / 87.60 and 98.14 / 94.11; the fast models: about 95 / 84).
 const SHIPPED_EWT: (f64, f64) = (95.0, 86.0);
 const SHIPPED_ATIS: (f64, f64) = (97.0, 92.5);
+
+/// `analyze` and `syntax parse` run the accurate network over many
+/// documents' sentences at once (sorted by length across them); each
+/// document must get the tags and trees it gets alone.
+#[test]
+fn documents_parsed_together_match_documents_parsed_alone() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/accurate");
+    let p =
+        corplex::syntax::Pipeline::cached(&corplex::syntax::PipelineChoice::Accurate(dir)).unwrap();
+    assert!(p.batches_documents());
+    // raw texts of held-out sentences of both treebanks, two per document
+    let mut texts = Vec::new();
+    for file in [
+        "ud_english_ewt/en_ewt-ud-test.conllu",
+        "ud_english_atis/en_atis-ud-test.conllu",
+    ] {
+        let src = std::fs::read_to_string(nlp().join(file)).unwrap();
+        let lines: Vec<&str> = src
+            .lines()
+            .filter_map(|l| l.strip_prefix("# text = "))
+            .take(60)
+            .collect();
+        texts.extend(lines.chunks(2).map(|c| c.join(" ")));
+    }
+    let mut together: Vec<corplex::doc::Doc> = texts
+        .iter()
+        .map(|t| corplex::doc::Doc::new(t.as_str()))
+        .collect();
+    p.annotate_many(&mut together, true).unwrap();
+    let mut sentences = 0;
+    for (t, d) in texts.iter().zip(&together) {
+        let mut alone = corplex::doc::Doc::new(t.as_str());
+        p.annotate(&mut alone).unwrap();
+        assert!(alone.syntax.is_some());
+        assert_eq!(alone.syntax, d.syntax, "{t}");
+        sentences += d.sents.len();
+    }
+    assert!(texts.len() == 60 && sentences >= 60, "{sentences}");
+}

@@ -285,6 +285,19 @@ fn run_spec(
         // position keys of this chunk's items sort after earlier chunks'
         acc.key = (index as u64) << 32;
         let outcome = catch_panic(|| {
+            if let Some(p) = cx.pipeline.filter(|p| p.batches_documents()) {
+                // the whole chunk's documents tagged and parsed together
+                let mut docs: Vec<Doc> = work.texts().map(Doc::new).collect();
+                p.annotate_many(&mut docs, cx.groups.syntax)?;
+                for doc in &docs {
+                    if per_item {
+                        stats.push(acc.add_item(doc, &cx));
+                    } else {
+                        acc.add(doc, &cx);
+                    }
+                }
+                return Ok(acc);
+            }
             let mut doc = Doc::default();
             for text in work.texts() {
                 doc.reset_from(text);

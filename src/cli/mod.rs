@@ -118,6 +118,26 @@ impl Command {
             _ => false,
         }
     }
+
+    /// Whether the command runs the accurate syntax pipeline's inference
+    /// (`--syntax accurate` on `analyze`, `report`, `compare`, `bench`,
+    /// `syntax eval`, `syntax parse`). Training is not included.
+    pub fn runs_accurate(&self) -> bool {
+        use crate::syntax::accurate::SyntaxMode;
+        let mode = match self {
+            Command::Analyze(a) => a.syntax.syntax,
+            Command::Report(a) => a.syntax.syntax,
+            Command::Compare(a) => a.syntax.syntax,
+            Command::Bench(a) => a.syntax.syntax,
+            Command::Syntax { action } => match action {
+                syntax::SyntaxCmd::Eval(a) => a.syntax.syntax,
+                syntax::SyntaxCmd::Parse(a) => a.syntax.syntax,
+                _ => SyntaxMode::Fast,
+            },
+            _ => SyntaxMode::Fast,
+        };
+        mode == SyntaxMode::Accurate
+    }
 }
 
 /// Size the global thread pool (once per process).

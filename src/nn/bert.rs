@@ -91,14 +91,18 @@ fn gelu() -> String {
     "gelu".into()
 }
 
-struct Linear {
-    w: Tensor,
-    b: Tensor,
+/// PyTorch `nn.Linear`: weight `[out, in]`, bias `[out]`.
+pub(crate) struct Linear {
+    /// Weight `[out, in]`.
+    pub(crate) w: Tensor,
+    /// Bias `[out]`.
+    pub(crate) b: Tensor,
 }
 
 impl Linear {
-    /// PyTorch `nn.Linear`: `y = x·Wᵀ + b`, W `[out, in]`.
-    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
+    /// `y = x·Wᵀ + b` on the last dimension of `x` `[…, in]` → `[…, out]`
+    /// (candle stacks the batch rows into one matrix product).
+    pub(crate) fn forward(&self, x: &Tensor) -> CResult<Tensor> {
         x.broadcast_matmul(&self.w.t()?)?.broadcast_add(&self.b)
     }
 }
@@ -218,7 +222,7 @@ impl BertEncoder {
     fn act(&self, x: &Tensor) -> CResult<Tensor> {
         match self.config.hidden_act.as_str() {
             "gelu_new" | "gelu_pytorch_tanh" => x.gelu(),
-            _ => x.gelu_erf(),
+            _ => crate::nn::ops::gelu_erf(x),
         }
     }
 

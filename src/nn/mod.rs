@@ -3,7 +3,7 @@
 //!
 //! - [`bert`]: a BERT token classifier (Hugging Face names and layout) and
 //!   the POS backend built on it;
-//! - [`ops`]: fused LayerNorm with its backward pass, and the CPU storage
+//! - [`ops`]: fused LayerNorm with its backward pass, inference GELU, the CPU storage
 //!   helpers that corplex's custom candle ops use;
 //! - [`weights`]: safetensors files loaded as f32 tensors;
 //! - [`cerr`]: a candle error as corplex's.

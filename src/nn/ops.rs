@@ -1,6 +1,6 @@
-//! Fused LayerNorm with its backward pass, and the CPU storage access
-//! that corplex's custom candle ops share ([`contiguous`],
-//! [`contiguous_mut`], [`with_cpu_f32`]).
+//! Fused LayerNorm with its backward pass, a fast inference GELU
+//! ([`gelu_erf`]), and the CPU storage access that corplex's custom candle
+//! ops share ([`contiguous`], [`contiguous_mut`], [`with_cpu_f32`]).
 
 use candle_core::{CpuStorage, Layout, Shape, Tensor, D};
 use rayon::prelude::*;
@@ -203,10 +203,118 @@ impl candle_core::CustomOp3 for LayerNormGrad {
     }
 }
 
+/// GELU with the exact (erf) form, `x·(1 + erf(x/√2))/2`, for inference on
+/// CPU f32: a branch-free erf (Abramowitz & Stegun 7.1.26, absolute error
+/// under 1.5e-7) and exp (Cephes range reduction and polynomial) that the
+/// compiler vectorizes, in parallel chunks. It has no backward pass: use it
+/// only on tensors that track no gradient ([`gelu_erf`] checks).
+struct GeluErf;
+
+/// Elements per parallel work unit of [`GeluErf`].
+const GELU_CHUNK: usize = 1 << 14;
+
+/// `e^x` for `x ≤ 0` (inputs below −87 give 0), branch-free.
+#[inline(always)]
+fn exp_neg(x: f32) -> f32 {
+    let x = x.max(-87.0);
+    let n = (x * std::f32::consts::LOG2_E).round();
+    // x − n·ln 2 in two parts (Cephes)
+    let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
+    let p = 1.987_569_1e-4_f32;
+    let p = p * r + 1.398_199_9e-3;
+    let p = p * r + 8.333_452e-3;
+    let p = p * r + 4.166_579_6e-2;
+    let p = p * r + 1.666_666_5e-1;
+    let p = p * r + 5e-1;
+    let e = p * r * r + r + 1.0;
+    // 2^n through the exponent bits (n ≥ −126 here)
+    e * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// `x·(1 + erf(x/√2))/2`, branch-free.
+#[inline(always)]
+fn gelu_erf_one(x: f32) -> f32 {
+    let z = (x * std::f32::consts::FRAC_1_SQRT_2).abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_6
+            + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152_1 + t * 1.061_405_4))));
+    let erf_abs = 1.0 - poly * exp_neg(-z * z);
+    let erf = erf_abs.copysign(x);
+    0.5 * x * (1.0 + erf)
+}
+
+#[inline(always)]
+fn gelu_erf_slice(y: &mut [f32], x: &[f32]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y = gelu_erf_one(x);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn gelu_erf_slice_avx2(y: &mut [f32], x: &[f32]) {
+    gelu_erf_slice(y, x)
+}
+
+fn gelu_erf_chunk(y: &mut [f32], x: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { gelu_erf_slice_avx2(y, x) };
+    }
+    gelu_erf_slice(y, x)
+}
+
+impl candle_core::CustomOp1 for GeluErf {
+    fn name(&self) -> &'static str {
+        "corplex-gelu-erf"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous::<f32>(s, l, "gelu")?;
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(GELU_CHUNK)
+            .zip(x.par_chunks(GELU_CHUNK))
+            .for_each(|(y, x)| gelu_erf_chunk(y, x));
+        Ok((CpuStorage::F32(y), l.shape().clone()))
+    }
+}
+
+/// GELU (erf form): the fast CPU kernel when `x` is CPU f32 and tracks no
+/// gradient (inference), candle's `gelu_erf` otherwise (training, GPU).
+pub fn gelu_erf(x: &Tensor) -> candle_core::Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 && !x.track_op() {
+        return x.contiguous()?.apply_op1_no_bwd(&GeluErf);
+    }
+    x.gelu_erf()
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
     use candle_core::{Device, Var};
+
+    #[test]
+    fn fast_gelu_matches_candles_erf_gelu() {
+        let dev = Device::Cpu;
+        // every 1/64 from −12 to 12, and a tensor past one parallel chunk
+        let data: Vec<f32> = (-768..=768)
+            .map(|i| i as f32 / 64.0)
+            .cycle()
+            .take(GELU_CHUNK + 4000)
+            .collect();
+        let x = Tensor::from_vec(data, (GELU_CHUNK + 4000,), &dev).unwrap();
+        let fast = gelu_erf(&x).unwrap();
+        let exact = x.gelu_erf().unwrap();
+        let d = max_abs_diff(&fast, &exact).unwrap();
+        assert!(d < 2e-6, "largest difference {d}");
+        // a tracked tensor takes candle's op (it has a backward pass)
+        let v = Var::from_tensor(&x).unwrap();
+        let g = gelu_erf(v.as_tensor()).unwrap();
+        assert!(g.track_op());
+        assert_eq!(max_abs_diff(&g, &exact).unwrap(), 0.0);
+    }
 
     #[test]
     fn fused_layer_norm_matches_the_composed_one_and_its_gradients() {

@@ -559,6 +559,9 @@ fn read_texts(specs: &[String]) -> Result<Vec<String>> {
     Ok(texts)
 }
 
+/// Documents per call of [`crate::syntax::Pipeline::annotate_many`] in `syntax parse`.
+const PARSE_BATCH_DOCS: usize = 512;
+
 /// Tag and parse text into CoNLL-U, to `out` or stdout
 /// (`corplex syntax parse`).
 pub fn parse(args: &ParseConfig) -> Result<()> {
@@ -574,14 +577,14 @@ pub fn parse(args: &ParseConfig) -> Result<()> {
     } else {
         texts = read_texts(&args.specs)?;
     }
-    let docs: Vec<Doc> = texts
-        .into_par_iter()
-        .map(|t| {
-            let mut d = Doc::new(t);
-            pipe.annotate(&mut d)?;
-            Ok(d)
-        })
-        .collect::<Result<_>>()?;
+    let mut docs: Vec<Doc> = texts.into_par_iter().map(Doc::new).collect();
+    if pipe.batches_documents() {
+        // the accurate network takes many documents' sentences per batch
+        docs.par_chunks_mut(PARSE_BATCH_DOCS)
+            .try_for_each(|c| pipe.annotate_many(c, true))?;
+    } else {
+        docs.par_iter_mut().try_for_each(|d| pipe.annotate(d))?;
+    }
     let mut buf = Vec::new();
     {
         let mut w = BufWriter::new(&mut buf);

@@ -235,6 +235,29 @@ impl Pipeline {
         self.annotate_with(doc, true)
     }
 
+    /// Whether [`Pipeline::annotate_many`] is faster than one document at a
+    /// time (the accurate pipeline batches sentences across documents).
+    pub fn batches_documents(&self) -> bool {
+        #[cfg(feature = "transformer")]
+        if self.accurate.is_some() {
+            return true;
+        }
+        false
+    }
+
+    /// [`Pipeline::annotate_with`] for many documents; the accurate
+    /// pipeline runs their sentences through the network together, the
+    /// others one document at a time. Results are the same as one by one
+    /// up to floating-point rounding of the batch's padding.
+    pub fn annotate_many(&self, docs: &mut [Doc], parse: bool) -> Result<()> {
+        #[cfg(feature = "transformer")]
+        if let Some(acc) = &self.accurate {
+            return acc.annotate_many(docs);
+        }
+        docs.iter_mut()
+            .try_for_each(|d| self.annotate_with(d, parse))
+    }
+
     /// Tag every sentence of a document and, with `parse`, parse it too;
     /// without, every word is left as its own root (label 0), for metrics
     /// that read only the tags. A BERT tagger's failure is returned.

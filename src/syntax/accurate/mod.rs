@@ -532,28 +532,42 @@ mod load {
 
         /// Tag and parse every sentence of a document, filling its syntax layer.
         pub fn annotate(&self, doc: &mut crate::doc::Doc) -> Result<()> {
-            let sents: Vec<Vec<&str>> = doc
-                .sents
+            self.annotate_many(std::slice::from_mut(doc))
+        }
+
+        /// [`Mapped::annotate`] for many documents at once: their sentences
+        /// are batched together (sorted by length across documents, so a
+        /// short document's sentences are not padded to its longest one).
+        pub fn annotate_many(&self, docs: &mut [crate::doc::Doc]) -> Result<()> {
+            let sents: Vec<Vec<&str>> = docs
                 .iter()
-                .map(|&(a, b)| {
-                    (a as usize..b as usize)
-                        .map(|i| doc.token_text(i))
-                        .collect()
+                .flat_map(|doc| {
+                    doc.sents.iter().map(move |&(a, b)| {
+                        (a as usize..b as usize)
+                            .map(|i| doc.token_text(i))
+                            .collect()
+                    })
                 })
                 .collect();
-            let pred = self.predict(&sents)?;
-            let n = doc.tokens.len();
-            let mut syn = crate::doc::Syntax {
-                tags: Vec::with_capacity(n),
-                heads: Vec::with_capacity(n),
-                labels: Vec::with_capacity(n),
-            };
-            for (&(a, _), (tags, p)) in doc.sents.iter().zip(pred) {
-                syn.tags.extend(tags);
-                syn.heads.extend(p.heads.iter().map(|&h| a + h as u32));
-                syn.labels.extend(p.labels);
+            let mut pred = self.predict(&sents)?.into_iter();
+            drop(sents);
+            for doc in docs.iter_mut() {
+                let n = doc.tokens.len();
+                let mut syn = crate::doc::Syntax {
+                    tags: Vec::with_capacity(n),
+                    heads: Vec::with_capacity(n),
+                    labels: Vec::with_capacity(n),
+                };
+                for &(a, _) in &doc.sents {
+                    let (tags, p) = pred
+                        .next()
+                        .ok_or_else(|| Error::Other("accurate: a sentence went missing".into()))?;
+                    syn.tags.extend(tags);
+                    syn.heads.extend(p.heads.iter().map(|&h| a + h as u32));
+                    syn.labels.extend(p.labels);
+                }
+                doc.syntax = Some(syn);
             }
-            doc.syntax = Some(syn);
             Ok(())
         }
     }

@@ -17,7 +17,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::nn::bert::{BertConfig, BertEncoder};
+use crate::nn::bert::{BertConfig, BertEncoder, Linear};
 
 type CResult<T> = candle_core::Result<T>;
 
@@ -246,18 +246,6 @@ pub fn init_heads(c: &AccurateConfig, seed: u64, dev: &Device) -> CResult<HashMa
         out.insert(name, Tensor::from_vec(data, shape, dev)?);
     }
     Ok(out)
-}
-
-struct Linear {
-    w: Tensor,
-    b: Tensor,
-}
-
-impl Linear {
-    /// `x·Wᵀ + b` on the last dimension.
-    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        x.broadcast_matmul(&self.w.t()?)?.broadcast_add(&self.b)
-    }
 }
 
 /// One batch, ready for the network.

@@ -181,7 +181,10 @@ def analyze(
       the default; ``readability_all``, ``lexdiv``, ``diversity``,
       ``extended`` = those three), as ``--metrics``.
     - ``syntax``: the tagger behind depth and entropy: ``"fast"`` (the
-      built-in perceptron tagger and parser, ``--tagger perceptron``) or
+      built-in perceptron tagger and parser, ``--tagger perceptron``),
+      ``"accurate"`` (the MiniLM tagger and biaffine parser of
+      ``models/accurate/``, ``--syntax accurate``; only in a package built
+      with the ``transformer`` feature, else a ``ValueError`` says so) or
       ``"bert:DIR"``.
     - ``tree_style``: ``"spacy"`` or ``"ud"`` (``--tree-style``).
     - ``threads``: worker threads (default: every core).

@@ -28,6 +28,7 @@ use corplex::metrics::extended::ExtOptions;
 use corplex::metrics::{Accumulator, Groups};
 use corplex::report::profile::{Profile, Shards};
 use corplex::report::shards::{corpus_result, profile_spec, profile_texts, TEXTS_READER};
+use corplex::syntax::PipelineChoice;
 use corplex::Error;
 
 /// A corplex error as a Python exception: bad input and usage errors (exit
@@ -64,10 +65,13 @@ struct Opts {
 
 impl Opts {
     fn settings(&self) -> corplex::Result<Settings> {
-        // `fast` is the built-in perceptron tagger and parser
-        let tagger = match self.syntax.as_str() {
-            "fast" => "perceptron",
-            s => s,
+        // `fast` is the built-in perceptron tagger and parser; `accurate`
+        // the MiniLM pipeline of the models folder (a build with the
+        // `transformer` feature; without it, the CLI's usage error)
+        let pipeline = match self.syntax.as_str() {
+            "fast" => PipelineChoice::Perceptron,
+            "accurate" => PipelineChoice::Accurate(corplex::syntax::accurate::model_dir(None)),
+            s => s.parse()?,
         };
         Ok(Settings {
             groups: self.metrics.parse::<Groups>()?,
@@ -75,7 +79,7 @@ impl Opts {
             entropy_base: self.entropy_base.parse()?,
             entropy_norm: self.entropy_norm.parse()?,
             vocabulary: false,
-            pipeline: tagger.parse()?,
+            pipeline,
             extended: ExtOptions {
                 types_at: self.types_at,
                 pairs_max: self.pairs_max,

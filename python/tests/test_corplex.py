@@ -292,6 +292,29 @@ def test_usage_errors_raise_the_cli_message(cli, tmp_path):
     assert str(e.value) == cli.error("analyze", str(empty), "-q")
 
 
+def test_accurate_syntax_equals_the_cli_or_names_the_missing_feature(cli, tmp_path):
+    f = tmp_path / "c.txt"
+    lines = [
+        "pick up the red block and put it in the bowl",
+        "Move the blue cup to the left of the plate, then open the drawer.",
+        "what is the robot holding",
+    ]
+    f.write_text("\n".join(lines) + "\n")
+    spec = f"c={f}"
+    try:
+        got = corplex.analyze_file(spec, syntax="accurate")
+    except ValueError as e:
+        # the default package is built without candle
+        assert "no `transformer` feature" in str(e), str(e)
+        with pytest.raises(ValueError, match="no `transformer` feature"):
+            corplex.analyze(lines, syntax="accurate")
+        return
+    want = cli.corpus(spec, "--syntax", "accurate")
+    assert want["syntax"] == "accurate"
+    assert got == want
+    assert corplex.analyze(lines, syntax="accurate", name="c") == want
+
+
 def test_bad_texts():
     with pytest.raises(ValueError, match=r"^texts\[1\]: int, not a string$"):
         corplex.analyze(["fine", 3])

@@ -64,6 +64,9 @@ impl Settings {
     }
 }
 
+/// Documents per call of [`Pipeline::annotate_many`] in [`accumulate`].
+const BATCH_DOCS: usize = 256;
+
 /// Items per parallel chunk.
 const CHUNK_ITEMS: usize = 4096;
 /// Bytes of text per parallel chunk (whichever limit comes first).
@@ -136,8 +139,28 @@ pub fn accumulate<I, S>(texts: I, cx: &Context) -> Result<Accumulator>
 where
     I: IntoParallelIterator<Item = S>,
     I::Iter: IndexedParallelIterator,
-    S: AsRef<str> + Send,
+    S: AsRef<str> + Send + Sync,
 {
+    if let Some(p) = cx.pipeline.filter(|p| p.batches_documents()) {
+        // the accurate network takes many documents' sentences per batch
+        let texts: Vec<S> = texts.into_par_iter().collect();
+        return texts
+            .par_chunks(BATCH_DOCS)
+            .enumerate()
+            .try_fold(Accumulator::default, |mut acc, (c, chunk)| {
+                let mut docs: Vec<Doc> = chunk.iter().map(|t| Doc::new(t.as_ref())).collect();
+                p.annotate_many(&mut docs, cx.groups.syntax)?;
+                for (k, doc) in docs.iter().enumerate() {
+                    acc.key = (c * BATCH_DOCS + k) as u64;
+                    acc.add(doc, cx);
+                }
+                Ok(acc)
+            })
+            .try_reduce(Accumulator::default, |mut a, b| {
+                a.merge(b);
+                Ok(a)
+            });
+    }
     texts
         .into_par_iter()
         .enumerate()

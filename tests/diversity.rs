@@ -6,7 +6,9 @@
 //! values, the report's table and compare's intervals.
 
 mod common;
-use std::collections::{BTreeSet, HashMap};
+#[cfg(feature = "tables")]
+use std::collections::BTreeSet;
+use std::collections::HashMap;
 
 use common::{
     analyze_csv_row, analyze_json, compare_json, corplex, peer_corpora, peer_result, report_of,
@@ -101,6 +103,7 @@ fn every_shared_corpus_matches_the_diversity_package() {
     eprintln!("largest differences: {worst:?}");
 }
 
+#[cfg(feature = "tables")]
 fn shingles(item: &str) -> BTreeSet<String> {
     let l = item.to_lowercase();
     let t: Vec<&str> = l.split_whitespace().collect();

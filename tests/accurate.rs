@@ -61,6 +61,7 @@ fn tiny_encoder(dir: &Path) {
             sentences: 0,
             train: vec![],
             dev: vec![],
+            init: None,
         },
         tokenizer: None,
     };
@@ -158,8 +159,13 @@ fn data() -> &'static Data {
 }
 
 fn train_into(out: &Path) -> Vec<corplex::syntax::accurate::train::EpochScores> {
+    train(&tiny_config(out)).unwrap()
+}
+
+/// The tiny model's training settings, writing to `out`.
+fn tiny_config(out: &Path) -> AccurateTrainConfig {
     let d = data();
-    train(&AccurateTrainConfig {
+    AccurateTrainConfig {
         train: d.train.clone(),
         dev: d.dev.clone(),
         encoder: d.encoder.clone(),
@@ -178,10 +184,10 @@ fn train_into(out: &Path) -> Vec<corplex::syntax::accurate::train::EpochScores> 
         pooling: Pooling::First,
         checkpoint_every: 2,
         resume: false,
+        init: None,
         cuda: false,
         max_steps: None,
-    })
-    .unwrap()
+    }
 }
 
 /// A tiny model trained once per test process.
@@ -544,4 +550,59 @@ fn documents_parsed_together_match_documents_parsed_alone() {
         sentences += d.sents.len();
     }
     assert!(texts.len() == 60 && sentences >= 60, "{sentences}");
+}
+
+/// `--init` starts from an accurate model's weights: with both learning
+/// rates 0 the saved weights are the starting model's values; a
+/// model of another shape is refused, naming its config.json and field.
+#[test]
+fn training_can_start_from_an_accurate_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("again");
+    let cfg = AccurateTrainConfig {
+        epochs: 1,
+        lr_encoder: 0.0,
+        lr_heads: 0.0,
+        init: Some(tiny_model().to_path_buf()),
+        ..tiny_config(&out)
+    };
+    train(&cfg).unwrap();
+    // the same values (the optimizer's `- 0` may turn a −0.0 into +0.0)
+    let load = |d: &Path| {
+        candle_core::safetensors::load(d.join("model.safetensors"), &Device::Cpu).unwrap()
+    };
+    let (a, b) = (load(&out), load(tiny_model()));
+    assert_eq!(a.len(), b.len());
+    for (k, t) in &a {
+        let d = (t.to_dtype(candle_core::DType::F32).unwrap()
+            - b[k].to_dtype(candle_core::DType::F32).unwrap())
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+        assert_eq!(d, 0.0, "{k}");
+    }
+    let c: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        c["train"]["init"].as_str(),
+        Some(tiny_model().display().to_string().as_str())
+    );
+    let wider = AccurateTrainConfig {
+        arc_dim: 32,
+        out: tmp.path().join("wider"),
+        ..cfg
+    };
+    let e = train(&wider).unwrap_err().to_string();
+    assert!(
+        e.contains(&tiny_model().join("config.json").display().to_string())
+            && e.contains("arc_dim")
+            && e.contains("--init"),
+        "{e}"
+    );
 }

@@ -79,6 +79,11 @@ pub struct AccurateTrainArgs {
     /// Accurate only: train on the first CUDA GPU (a `cuda` build).
     #[arg(long)]
     pub cuda: bool,
+    /// Accurate only: start from this accurate model folder's weights
+    /// instead of the encoder's and fresh heads (further fine-tuning; its
+    /// shape and label sets must be the ones the training data give).
+    #[arg(long, value_name = "DIR")]
+    pub init: Option<PathBuf>,
 }
 
 /// Run `corplex syntax train accurate`.
@@ -114,6 +119,7 @@ pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
             },
             checkpoint_every: a.checkpoint_every,
             resume: a.resume,
+            init: a.init.clone(),
             cuda: a.cuda,
             max_steps: a.max_steps,
         })?;

@@ -119,6 +119,9 @@ pub struct TrainSettings {
     pub train: Vec<String>,
     /// Development files, as given.
     pub dev: Vec<String>,
+    /// The accurate model training started from (`--init`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<String>,
 }
 
 /// Everything that fixes the network's shape and its label sets; saved as

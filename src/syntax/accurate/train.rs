@@ -71,6 +71,10 @@ pub struct AccurateTrainConfig {
     pub resume: bool,
     /// Train on the first CUDA GPU (a `cuda` build).
     pub cuda: bool,
+    /// Start from this accurate model folder's weights (its shape and label
+    /// sets must be the ones this run's settings and data give) instead of
+    /// the encoder's weights and fresh heads.
+    pub init: Option<PathBuf>,
     /// Stop after this many steps (throughput measurements); the model is
     /// still scored and saved.
     pub max_steps: Option<usize>,
@@ -213,6 +217,50 @@ impl Params {
 }
 
 /// Fine-tune and save the best epoch into `out` (config.json,
+
+/// The weights of the accurate model in `dir` as f32, for `--init`: its
+/// config must have this run's encoder shape, head widths, pooling and
+/// label sets (the network is the same, only its starting point differs).
+fn init_weights(dir: &Path, config: &AccurateConfig) -> Result<HashMap<String, Tensor>> {
+    let cp = dir.join("config.json");
+    let c = super::load::read_config(&cp)?;
+    let field = |f: &str, what: &str| {
+        Error::input(
+            Location::file(&cp).with_field(Some(f)),
+            format!("--init: {what} differs from this run's (same training data, --arc-dim, --label-dim and --pooling expected)"),
+        )
+    };
+    if c.encoder != config.encoder {
+        return Err(field("encoder", "the encoder shape"));
+    }
+    for (f, a, b) in [
+        ("upos", &c.upos, &config.upos),
+        ("xpos", &c.xpos, &config.xpos),
+        ("labels", &c.labels, &config.labels),
+    ] {
+        if a != b {
+            return Err(field(f, "the tag or label set"));
+        }
+    }
+    if (c.arc_dim, c.label_dim, c.pooling) != (config.arc_dim, config.label_dim, config.pooling) {
+        return Err(field("arc_dim", "the head widths or pooling"));
+    }
+    let wp = dir.join("model.safetensors");
+    if !wp.is_file() {
+        return Err(Error::input(
+            Location::file(&wp),
+            "missing: expected the accurate model's f16 weights",
+        ));
+    }
+    let raw = candle_core::safetensors::load(&wp, &Device::Cpu)
+        .map_err(|e| Error::input(Location::file(&wp), format!("not a safetensors file: {e}")))?;
+    check_tensors(&wp, config, &raw, DType::F16)?;
+    raw.into_iter()
+        .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
+        .collect::<candle_core::Result<HashMap<_, _>>>()
+        .map_err(crate::nn::cerr)
+}
+
 /// model.safetensors in f16; the config names the encoder's tokenizer).
 pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
     if a.epochs == 0 || a.batch_size == 0 || a.checkpoint_every == 0 {
@@ -287,6 +335,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
             sentences: 0,
             train: a.train.iter().map(|p| p.display().to_string()).collect(),
             dev: a.dev.iter().map(|p| p.display().to_string()).collect(),
+            init: a.init.as_ref().map(|p| p.display().to_string()),
         },
         tokenizer: Some(relative_to(&a.out, &tok_path)?),
     };
@@ -315,6 +364,9 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
     }
     weights.extend(model::init_heads(&config, a.seed, &Device::Cpu).map_err(crate::nn::cerr)?);
     check_tensors(&ewp, &config, &weights, DType::F32)?;
+    if let Some(dir) = &a.init {
+        weights = init_weights(dir, &config)?;
+    }
 
     // examples
     let net0 = Biaffine::from_tensors(config.clone(), &weights).map_err(crate::nn::cerr)?;

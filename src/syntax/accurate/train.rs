@@ -216,8 +216,6 @@ impl Params {
     }
 }
 
-/// Fine-tune and save the best epoch into `out` (config.json,
-
 /// The weights of the accurate model in `dir` as f32, for `--init`: its
 /// config must have this run's encoder shape, head widths, pooling and
 /// label sets (the network is the same, only its starting point differs).
@@ -261,6 +259,7 @@ fn init_weights(dir: &Path, config: &AccurateConfig) -> Result<HashMap<String, T
         .map_err(crate::nn::cerr)
 }
 
+/// Fine-tune and save the best epoch into `out` (config.json,
 /// model.safetensors in f16; the config names the encoder's tokenizer).
 pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
     if a.epochs == 0 || a.batch_size == 0 || a.checkpoint_every == 0 {

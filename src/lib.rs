@@ -3,7 +3,7 @@
 //! The analysis path, stage by stage:
 //! [`corpus`] (readers: spec → items) → [`text`] (tokens, sentences,
 //! syllables) → [`doc::Doc`] → [`metrics`] (mergeable accumulators) →
-//! [`output`] (table, CSV, JSON, Markdown). [`analyze`] composes them;
+//! [`analyze::output`] (table, CSV, JSON, Markdown). [`analyze`] composes them;
 //! [`report`] regenerates the study's tables and plots and compares corpora;
 //! [`cli`] holds every command-line flag and the binary is a thin wrapper.
 

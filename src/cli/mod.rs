@@ -9,7 +9,7 @@
 //! - [`merge`] for `merge` (shard profiles into `analyze`'s output);
 //! - [`syntax`] for `syntax train|eval|parse|clusters`;
 //! - [`report`] for `report` (and `compare`);
-//! - [`bench`] for `bench`;
+//! - [`mod@bench`] for `bench`;
 //! - `lm` for `train` and `plan` (feature `planning`);
 //! - `generate` for `generate objects|commands|steps|all|bench` (`planning`);
 //! - `world` for `world generate` and `evaluate` (`planning`);

@@ -128,7 +128,7 @@ impl Tally {
 }
 
 /// One item's additive counts (its words, sentences, syllables and
-/// [`Tally`]), for the group's values on resampled items (`compare`).
+/// `Tally`), for the group's values on resampled items (`compare`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ItemCounts {
     counts: Counts,

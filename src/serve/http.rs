@@ -263,7 +263,7 @@ fn dispatch_loop(http: tiny_http::Server, addr: SocketAddr, ctx: Arc<Ctx>) {
 /// long-lived connections (two connections accepted within one idle
 /// thread's wake-up both count on that thread); a new connection makes the
 /// pool start a thread or wake one, which then takes the queued connection
-/// first. The dispatcher does this every [`TICK`] (the generate tests'
+/// first. The dispatcher does this every `TICK` (the generate tests'
 /// mock server every 20 ms), waiting at most `timeout` for the connection.
 pub fn kick(addr: SocketAddr, timeout: Duration) {
     let _ = TcpStream::connect_timeout(&addr, timeout);

@@ -65,7 +65,7 @@ pub struct TrainConfig {
     /// Development CoNLL-U files, one dev set (scored after every epoch;
     /// the best epoch is kept).
     pub dev: Vec<PathBuf>,
-    /// Also train on a command-form copy ([`command_form`]) of every
+    /// Also train on a command-form copy ([`fn@command_form`]) of every
     /// training sentence that the transform changes.
     pub command_form_copies: bool,
     /// Output model file.
@@ -102,7 +102,7 @@ pub struct EvalConfig {
     /// Also write the predictions as CoNLL-U: the gold file with UPOS,
     /// XPOS, HEAD and DEPREL predicted (DEPS cleared), for error analysis.
     pub out: Option<PathBuf>,
-    /// Score the treebank in command form ([`command_form`]): forms
+    /// Score the treebank in command form ([`fn@command_form`]): forms
     /// lowercased, sentence-final punctuation that heads nothing removed.
     pub command_form: bool,
     /// Which syntax pipeline (`--syntax`).

@@ -6,7 +6,7 @@
 //! coarse and fine word classes ([`super::clusters`]) of the word and its
 //! neighbours when the tagger was trained with clusters. Frequent
 //! unambiguous words are tagged from a tag dictionary, and backticks as
-//! the opening quote (see [`is_backticks`]).
+//! the opening quote (see `is_backticks`).
 
 use std::time::Instant;
 

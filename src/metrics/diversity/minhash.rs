@@ -11,7 +11,7 @@
 //! exact Jaccard of the two shingle sets. So no pair below the threshold
 //! is ever counted, and the only error is a pair at or above it that
 //! shares no band: with probability (1 − J⁴)³², at most 4.7·10⁻⁸ per pair
-//! (J = 0.8; [`miss_probability`]). Deciding on the 128-slot estimate
+//! (J = 0.8; [`Params::miss_probability`]). Deciding on the 128-slot estimate
 //! instead (standard error √(J(1 − J)/128) = 0.035 at J = 0.8) counted
 //! 0.626 of Language-Table play's items against an exact 0.548, as many
 //! of its items have a nearest item just below 0.8.

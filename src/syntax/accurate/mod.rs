@@ -185,6 +185,27 @@ mod load {
         Ok(())
     }
 
+    /// A model folder's f16 weights, checked against `config`, as f32 on
+    /// the CPU.
+    pub(crate) fn read_weights(
+        wp: &Path,
+        config: &AccurateConfig,
+    ) -> Result<HashMap<String, Tensor>> {
+        if !wp.is_file() {
+            return Err(bad(
+                wp,
+                "missing: expected the accurate model's f16 weights",
+            ));
+        }
+        let raw = candle_core::safetensors::load(wp, &Device::Cpu)
+            .map_err(|e| bad(wp, format!("not a safetensors file: {e}")))?;
+        check_tensors(wp, config, &raw, DType::F16)?;
+        raw.into_iter()
+            .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
+            .collect::<candle_core::Result<HashMap<_, _>>>()
+            .map_err(crate::nn::cerr)
+    }
+
     /// Read and check `config.json`.
     pub(crate) fn read_config(path: &Path) -> Result<AccurateConfig> {
         if !path.is_file() {
@@ -235,22 +256,8 @@ mod load {
                 ));
             }
             let config = read_config(&dir.join("config.json"))?;
-            let wp = dir.join("model.safetensors");
-            if !wp.is_file() {
-                return Err(bad(
-                    &wp,
-                    "missing: expected the accurate model's f16 weights",
-                ));
-            }
+            let w = read_weights(&dir.join("model.safetensors"), &config)?;
             let dev = Device::Cpu;
-            let raw = candle_core::safetensors::load(&wp, &dev)
-                .map_err(|e| bad(&wp, format!("not a safetensors file: {e}")))?;
-            check_tensors(&wp, &config, &raw, DType::F16)?;
-            let w = raw
-                .into_iter()
-                .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
-                .collect::<candle_core::Result<HashMap<_, _>>>()
-                .map_err(crate::nn::cerr)?;
             let tok_path = dir.join(config.tokenizer.as_deref().unwrap_or("tokenizer.json"));
             let (tok, [cls, sep, pad, unk]) = tokenizer(&tok_path)?;
             let net = Biaffine::from_tensors(config, &w).map_err(crate::nn::cerr)?;

@@ -24,7 +24,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::load::{check_tensors, save_f16, save_raw, tokenizer};
+use super::load::{check_tensors, read_weights, save_f16, save_raw, tokenizer};
 use super::model::{self, AccurateConfig, Biaffine, Dropout, EncoderShape, Pooling, TrainSettings};
 use super::Accurate;
 use crate::error::{Error, Location, Result};
@@ -243,20 +243,7 @@ fn init_weights(dir: &Path, config: &AccurateConfig) -> Result<HashMap<String, T
     if (c.arc_dim, c.label_dim, c.pooling) != (config.arc_dim, config.label_dim, config.pooling) {
         return Err(field("arc_dim", "the head widths or pooling"));
     }
-    let wp = dir.join("model.safetensors");
-    if !wp.is_file() {
-        return Err(Error::input(
-            Location::file(&wp),
-            "missing: expected the accurate model's f16 weights",
-        ));
-    }
-    let raw = candle_core::safetensors::load(&wp, &Device::Cpu)
-        .map_err(|e| Error::input(Location::file(&wp), format!("not a safetensors file: {e}")))?;
-    check_tensors(&wp, config, &raw, DType::F16)?;
-    raw.into_iter()
-        .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
-        .collect::<candle_core::Result<HashMap<_, _>>>()
-        .map_err(crate::nn::cerr)
+    read_weights(&dir.join("model.safetensors"), config)
 }
 
 /// Fine-tune and save the best epoch into `out` (config.json,
@@ -344,28 +331,32 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
             "the training files have no XPOS or no relations".into(),
         ));
     }
-    // encoder weights under `bert.`, fresh heads
-    let ewp = a.encoder.join("model.safetensors");
-    if !ewp.is_file() {
-        return Err(Error::input(
-            Location::file(&ewp),
-            "missing: expected the encoder's weights",
-        ));
-    }
-    let raw = crate::nn::weights::load_f32(&ewp, &Device::Cpu)?;
-    let mut weights: HashMap<String, Tensor> = HashMap::new();
     let shapes = model::tensor_shapes(&config);
-    for (name, _) in shapes.iter().filter(|(n, _)| n.starts_with("bert.")) {
-        let bare = &name["bert.".len()..];
-        if let Some(t) = raw.get(name).or_else(|| raw.get(bare)) {
-            weights.insert(name.clone(), t.clone());
+    // the starting point: an accurate model's weights (`--init`), else the
+    // encoder's weights under `bert.` and fresh heads
+    let mut weights = match &a.init {
+        Some(dir) => init_weights(dir, &config)?,
+        None => {
+            let ewp = a.encoder.join("model.safetensors");
+            if !ewp.is_file() {
+                return Err(Error::input(
+                    Location::file(&ewp),
+                    "missing: expected the encoder's weights",
+                ));
+            }
+            let raw = crate::nn::weights::load_f32(&ewp, &Device::Cpu)?;
+            let mut w: HashMap<String, Tensor> = HashMap::new();
+            for (name, _) in shapes.iter().filter(|(n, _)| n.starts_with("bert.")) {
+                let bare = &name["bert.".len()..];
+                if let Some(t) = raw.get(name).or_else(|| raw.get(bare)) {
+                    w.insert(name.clone(), t.clone());
+                }
+            }
+            w.extend(model::init_heads(&config, a.seed, &Device::Cpu).map_err(crate::nn::cerr)?);
+            check_tensors(&ewp, &config, &w, DType::F32)?;
+            w
         }
-    }
-    weights.extend(model::init_heads(&config, a.seed, &Device::Cpu).map_err(crate::nn::cerr)?);
-    check_tensors(&ewp, &config, &weights, DType::F32)?;
-    if let Some(dir) = &a.init {
-        weights = init_weights(dir, &config)?;
-    }
+    };
 
     // examples
     let net0 = Biaffine::from_tensors(config.clone(), &weights).map_err(crate::nn::cerr)?;

@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Depth and POS-family entropy of corplex against spaCy en_core_web_sm.
 
-Runs `corplex analyze --json --metrics syntax,entropy` (tree style spacy,
-the default) on every corpus of the peers' run_diversity.sh (the specs
+Runs `corplex analyze --json --metrics syntax,entropy` (tree style
+`--tree-style`, default spacy) on every corpus of the peers' run_diversity.sh (the specs
 their results were made from; the PTB tree folder left out) and prints the
 README's parity table (corplex depth / spaCy depth, and the entropy
 differences in bits). Usage, from the repository root:
 
-    python3 benches/syntax_parity.py [--bin target/release/corplex] [--shared ../shared] [--syntax fast|accurate] [--only a,b]
+    python3 benches/syntax_parity.py [--bin target/release/corplex] [--shared ../shared] [--syntax fast|accurate] [--tree-style spacy|clearnlp|ud] [--only a,b]
 
 CORPLEX_MODELS picks the models, as for corplex itself.
 """
@@ -37,6 +37,7 @@ def main():
     ap.add_argument("--bin", default="target/release/corplex")
     ap.add_argument("--shared", default="../shared")
     ap.add_argument("--syntax", default="fast", choices=["fast", "accurate"])
+    ap.add_argument("--tree-style", default="spacy", choices=["spacy", "clearnlp", "ud"])
     ap.add_argument("--only", default="", help="comma list of corpus names (default: all)")
     a = ap.parse_args()
     sh = os.path.abspath(a.shared)
@@ -50,7 +51,7 @@ def main():
             continue  # ptb_sample: a folder of .mrg trees, which corplex does not read
         out = subprocess.run(
             [a.bin, "analyze", "--json", "-q", "--metrics", "syntax,entropy",
-             "--syntax", a.syntax, f"{name}={spec}"],
+             "--syntax", a.syntax, "--tree-style", a.tree_style, f"{name}={spec}"],
             check=True, capture_output=True, text=True).stdout
         ours = json.loads(out)["corpora"][0]
         with open(f"{sh}/peers/results/{name}.json") as f:

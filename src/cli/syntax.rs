@@ -229,7 +229,7 @@ pub fn run(cmd: &SyntaxCmd) -> Result<()> {
                     None => "- (no gold XPOS)".to_string(),
                 };
                 println!("UPOS {:.2}  XPOS {xpos}  UAS {:.2}  LAS {:.2}  tokens {}  tokens/s {:.0}  (models loaded in {:.0} ms)", s.upos, s.uas, s.las, s.tokens, s.tokens_per_sec, s.load_seconds * 1000.0);
-                println!("depth (mean nodes per sentence): gold ud {:.3}  parsed ud {:.3}  gold spacy-style {:.3}  parsed spacy-style {:.3}", s.depth_gold_ud, s.depth_parsed_ud, s.depth_gold_spacy, s.depth_parsed_spacy);
+                println!("depth (mean nodes per sentence): gold ud {:.3}  parsed ud {:.3}  gold spacy-style {:.3}  parsed spacy-style {:.3}  gold clearnlp-style {:.3}  parsed clearnlp-style {:.3}", s.depth_gold_ud, s.depth_parsed_ud, s.depth_gold_spacy, s.depth_parsed_spacy, s.depth_gold_clearnlp, s.depth_parsed_clearnlp);
             }
             Ok(())
         }

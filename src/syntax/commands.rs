@@ -409,6 +409,10 @@ pub struct EvalScores {
     pub depth_gold_spacy: f64,
     /// Mean sentence depth of the parsed trees converted to `spacy` style.
     pub depth_parsed_spacy: f64,
+    /// Mean sentence depth of the gold trees converted to `clearnlp` style.
+    pub depth_gold_clearnlp: f64,
+    /// Mean sentence depth of the parsed trees converted to `clearnlp` style.
+    pub depth_parsed_clearnlp: f64,
 }
 
 /// Tag and parse gold-tokenized sentences and score them.
@@ -446,7 +450,7 @@ pub fn predicted(pipe: &Pipeline, sents: &[Sentence], parsed: &Predictions) -> V
 
 /// [`evaluate`], also returning the tags and parses.
 pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores, Predictions)> {
-    use crate::syntax::tree::{to_spacy, tree_depth};
+    use crate::syntax::tree::{to_clearnlp, to_spacy, tree_depth};
     let t0 = Instant::now();
     let words: Vec<Vec<&str>> = sents
         .iter()
@@ -454,11 +458,12 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores,
         .collect();
     let parsed: Predictions = pipe.predict(&words)?;
     let secs = t0.elapsed().as_secs_f64();
-    let mut depth = [0f64; 4];
+    let mut depth = [0f64; 6];
     for (s, (tags, p)) in sents.iter().zip(&parsed) {
         let gold = s.head_indices();
         let glab: Vec<&str> = s.words.iter().map(|w| w.deprel.as_str()).collect();
         let gx: Vec<&str> = s.words.iter().map(|w| w.xpos.as_str()).collect();
+        let gu: Vec<&str> = s.words.iter().map(|w| w.upos.as_str()).collect();
         let plab: Vec<&str> = (0..p.heads.len())
             .map(|i| {
                 if p.heads[i] == i {
@@ -469,10 +474,13 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores,
             })
             .collect();
         let px: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
+        let pu: Vec<&str> = tags.iter().map(|&t| pipe.tagger.upos(t)).collect();
         depth[0] += tree_depth(&gold) as f64;
         depth[1] += tree_depth(&p.heads) as f64;
         depth[2] += tree_depth(&to_spacy(&gold, &glab, &gx)) as f64;
         depth[3] += tree_depth(&to_spacy(&p.heads, &plab, &px)) as f64;
+        depth[4] += tree_depth(&to_clearnlp(&gold, &glab, &gu, &gx)) as f64;
+        depth[5] += tree_depth(&to_clearnlp(&p.heads, &plab, &pu, &px)) as f64;
     }
     let ns = sents.len().max(1) as f64;
     let results: Vec<[usize; 6]> = sents
@@ -517,6 +525,8 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores,
         depth_parsed_ud: depth[1] / ns,
         depth_gold_spacy: depth[2] / ns,
         depth_parsed_spacy: depth[3] / ns,
+        depth_gold_clearnlp: depth[4] / ns,
+        depth_parsed_clearnlp: depth[5] / ns,
     };
     Ok((scores, parsed))
 }

@@ -332,22 +332,24 @@ impl Pipeline {
             return (0..b - a).collect();
         };
         let heads: Vec<usize> = (a..b).map(|i| syn.heads[i] as usize - a).collect();
-        match style {
-            tree::TreeStyle::Ud => heads,
-            tree::TreeStyle::Spacy => {
-                let labels: Vec<&str> = (a..b)
-                    .map(|i| {
-                        if syn.heads[i] as usize == i {
-                            "root"
-                        } else {
-                            self.label(syn.labels[i])
-                        }
-                    })
-                    .collect();
-                let xpos: Vec<&str> = (a..b).map(|i| self.xpos(syn.tags[i])).collect();
-                tree::to_spacy(&heads, &labels, &xpos)
-            }
+        if style == tree::TreeStyle::Ud {
+            return heads;
         }
+        let labels: Vec<&str> = (a..b)
+            .map(|i| {
+                if syn.heads[i] as usize == i {
+                    "root"
+                } else {
+                    self.label(syn.labels[i])
+                }
+            })
+            .collect();
+        let xpos: Vec<&str> = (a..b).map(|i| self.xpos(syn.tags[i])).collect();
+        if style == tree::TreeStyle::Spacy {
+            return tree::to_spacy(&heads, &labels, &xpos);
+        }
+        let upos: Vec<&str> = (a..b).map(|i| self.upos(syn.tags[i])).collect();
+        tree::to_clearnlp(&heads, &labels, &upos, &xpos)
     }
 
     /// Tag classes and parse of each gold-tokenized sentence (`syntax
@@ -381,6 +383,11 @@ impl Pipeline {
     /// XPOS string of a tag class.
     pub fn xpos(&self, t: u16) -> &str {
         self.tagger.xpos(t)
+    }
+
+    /// UPOS string of a tag class.
+    pub fn upos(&self, t: u16) -> &str {
+        self.tagger.upos(t)
     }
 
     /// UD label string of a label index.

@@ -186,7 +186,7 @@ def analyze(
       ``models/accurate/``, ``--syntax accurate``; only in a package built
       with the ``transformer`` feature, else a ``ValueError`` says so) or
       ``"bert:DIR"``.
-    - ``tree_style``: ``"spacy"`` or ``"ud"`` (``--tree-style``).
+    - ``tree_style``: ``"spacy"``, ``"clearnlp"`` or ``"ud"`` (``--tree-style``).
     - ``threads``: worker threads (default: every core).
     - ``entropy_base`` (``"2"``, ``"e"``), ``entropy_norm`` (``"family"``,
       ``"all"``), ``types_at``, ``pairs_max``, ``seed``: as the CLI's

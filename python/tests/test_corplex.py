@@ -46,9 +46,9 @@ def test_analyze_lima_equals_the_cli(cli, lima):
 
 
 def test_cli_options_map(cli, lima_test):
-    flags = ["--tree-style", "ud", "--entropy-base", "e", "--entropy-norm", "all", "--role", "user"]
+    flags = ["--tree-style", "clearnlp", "--entropy-base", "e", "--entropy-norm", "all", "--role", "user"]
     got = corplex.analyze_file(
-        lima_test, tree_style="ud", entropy_base="e", entropy_norm="all", role="user"
+        lima_test, tree_style="clearnlp", entropy_base="e", entropy_norm="all", role="user"
     )
     assert got == cli.corpus(lima_test, *flags)
 
@@ -279,7 +279,7 @@ def test_usage_errors_raise_the_cli_message(cli, tmp_path):
             corplex.analyze_file(str(f), **kw)
         assert str(e.value) in r.stderr, (str(e.value), r.stderr)
     # clap checks the CLI's choices itself; the library names the choices
-    with pytest.raises(ValueError, match=r"^unknown tree style `deep` \(known: ud, spacy\)$"):
+    with pytest.raises(ValueError, match=r"^unknown tree style `deep` \(known: ud, spacy, clearnlp\)$"):
         corplex.analyze_file(str(f), tree_style="deep")
     missing = tmp_path / "none.txt"
     with pytest.raises(ValueError) as e:

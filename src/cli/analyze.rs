@@ -94,7 +94,7 @@ pub struct AnalyzeArgs {
     /// Seed of the samples the appended groups draw.
     #[arg(long, default_value_t = 42, value_name = "S")]
     pub sample_seed: u64,
-    /// Tree style for depth: `spacy` (function heads, comparable with published tables) or `ud`.
+    /// Tree style for depth: `spacy` (adpositions head their objects; the default, comparable with published tables), `clearnlp` (also copulas, gerund prepositions and chained conjuncts, the scheme of spaCy's English models) or `ud` (as parsed).
     #[arg(long, value_parser = choice::<TreeStyle>(TreeStyle::NAMES), default_value_t = TreeStyle::Spacy)]
     pub tree_style: TreeStyle,
     /// Entropy log base.

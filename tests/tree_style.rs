@@ -10,7 +10,7 @@ mod common;
 use std::collections::HashMap;
 
 use corplex::syntax::conllu;
-use corplex::syntax::tree::{to_clearnlp, to_spacy, tree_depth};
+use corplex::syntax::tree::{convert, tree_depth, TreeStyle};
 
 /// Per style (ud, spacy, clearnlp): (share of sentences whose depth equals
 /// spaCy's, mean converted depth minus spaCy's).
@@ -44,14 +44,13 @@ fn score(treebank: &str, fixture: &str) -> [(f64, f64); 3] {
         let labels: Vec<&str> = s.words.iter().map(|w| w.deprel.as_str()).collect();
         let upos: Vec<&str> = s.words.iter().map(|w| w.upos.as_str()).collect();
         let xpos: Vec<&str> = s.words.iter().map(|w| w.xpos.as_str()).collect();
-        let styles = [
-            heads.clone(),
-            to_spacy(&heads, &labels, &xpos),
-            to_clearnlp(&heads, &labels, &upos, &xpos),
-        ];
-        for (k, h) in styles.iter().enumerate() {
-            assert_is_tree(h, id);
-            let d = tree_depth(h);
+        for (k, style) in [TreeStyle::Ud, TreeStyle::Spacy, TreeStyle::Clearnlp]
+            .into_iter()
+            .enumerate()
+        {
+            let h = convert(style, &heads, &labels, &upos, &xpos);
+            assert_is_tree(&h, id);
+            let d = tree_depth(&h);
             equal[k] += (d == want) as usize;
             diff[k] += d as f64 - want as f64;
         }

@@ -450,7 +450,7 @@ pub fn predicted(pipe: &Pipeline, sents: &[Sentence], parsed: &Predictions) -> V
 
 /// [`evaluate`], also returning the tags and parses.
 pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores, Predictions)> {
-    use crate::syntax::tree::{to_clearnlp, to_spacy, tree_depth};
+    use crate::syntax::tree::{convert, tree_depth, TreeStyle};
     let t0 = Instant::now();
     let words: Vec<Vec<&str>> = sents
         .iter()
@@ -475,12 +475,14 @@ pub fn evaluate_with(pipe: &Pipeline, sents: &[Sentence]) -> Result<(EvalScores,
             .collect();
         let px: Vec<&str> = tags.iter().map(|&t| pipe.tagger.xpos(t)).collect();
         let pu: Vec<&str> = tags.iter().map(|&t| pipe.tagger.upos(t)).collect();
-        depth[0] += tree_depth(&gold) as f64;
-        depth[1] += tree_depth(&p.heads) as f64;
-        depth[2] += tree_depth(&to_spacy(&gold, &glab, &gx)) as f64;
-        depth[3] += tree_depth(&to_spacy(&p.heads, &plab, &px)) as f64;
-        depth[4] += tree_depth(&to_clearnlp(&gold, &glab, &gu, &gx)) as f64;
-        depth[5] += tree_depth(&to_clearnlp(&p.heads, &plab, &pu, &px)) as f64;
+        // (gold, parsed) per style: ud, spacy, clearnlp
+        for (k, style) in [TreeStyle::Ud, TreeStyle::Spacy, TreeStyle::Clearnlp]
+            .into_iter()
+            .enumerate()
+        {
+            depth[2 * k] += tree_depth(&convert(style, &gold, &glab, &gu, &gx)) as f64;
+            depth[2 * k + 1] += tree_depth(&convert(style, &p.heads, &plab, &pu, &px)) as f64;
+        }
     }
     let ns = sents.len().max(1) as f64;
     let results: Vec<[usize; 6]> = sents

@@ -345,11 +345,8 @@ impl Pipeline {
             })
             .collect();
         let xpos: Vec<&str> = (a..b).map(|i| self.xpos(syn.tags[i])).collect();
-        if style == tree::TreeStyle::Spacy {
-            return tree::to_spacy(&heads, &labels, &xpos);
-        }
         let upos: Vec<&str> = (a..b).map(|i| self.upos(syn.tags[i])).collect();
-        tree::to_clearnlp(&heads, &labels, &upos, &xpos)
+        tree::convert(style, &heads, &labels, &upos, &xpos)
     }
 
     /// Tag classes and parse of each gold-tokenized sentence (`syntax

@@ -94,6 +94,23 @@ fn base(label: &str) -> &str {
     label.split(':').next().unwrap_or(label)
 }
 
+/// `heads` (a UD tree; `heads[i] == i` marks a root) in `style`: the one
+/// place that maps a style to its conversion. `labels`, `upos` and `xpos`
+/// are the words' relations (`root` for a root) and tags.
+pub fn convert(
+    style: TreeStyle,
+    heads: &[usize],
+    labels: &[&str],
+    upos: &[&str],
+    xpos: &[&str],
+) -> Vec<usize> {
+    match style {
+        TreeStyle::Ud => heads.to_vec(),
+        TreeStyle::Spacy => to_spacy(heads, labels, xpos),
+        TreeStyle::Clearnlp => to_clearnlp(heads, labels, upos, xpos),
+    }
+}
+
 /// Convert UD heads toward spaCy's style: adpositions head their objects
 /// (the `spacy` tree style). `labels` are UD relations, `xpos` the PTB
 /// tags (to keep possessive `'s` as in spaCy).
@@ -110,6 +127,14 @@ pub fn to_clearnlp(heads: &[usize], labels: &[&str], upos: &[&str], xpos: &[&str
     let h = adposition_heads(&h, labels, xpos);
     let h = gerund_prepositions(&h, labels, xpos);
     chain_conjuncts(&h, labels)
+}
+
+/// `dep` takes the place of its head `head` (whose head was `up`; a root
+/// when `up == head`), and `head` attaches to `dep`: the move of every
+/// function-head step.
+fn take_place(h: &mut [usize], dep: usize, head: usize, up: usize) {
+    h[dep] = if up == head { dep } else { up };
+    h[head] = dep;
 }
 
 /// Children of every word (in order); words whose head is out of range or
@@ -149,8 +174,7 @@ fn copula_heads(heads: &[usize], labels: &[&str], upos: &[&str]) -> Vec<usize> {
             continue;
         }
         taken[p] = true;
-        h[c] = if heads[p] == p { c } else { heads[p] };
-        h[p] = c;
+        take_place(&mut h, c, p, heads[p]);
         for &d in &kids[p] {
             if d == c {
                 continue;
@@ -195,8 +219,7 @@ fn adposition_heads(heads: &[usize], labels: &[&str], xpos: &[&str]) -> Vec<usiz
         }
         let obj = h[a];
         let up = h[obj];
-        h[a] = if up == obj { a } else { up };
-        h[obj] = a;
+        take_place(&mut h, a, obj, up);
     }
     h
 }
@@ -227,8 +250,7 @@ fn gerund_prepositions(heads: &[usize], labels: &[&str], xpos: &[&str]) -> Vec<u
             continue;
         }
         let up = h[v];
-        h[a] = if up == v { a } else { up };
-        h[v] = a;
+        take_place(&mut h, a, v, up);
     }
     h
 }

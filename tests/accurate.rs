@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use candle_core::{Device, Tensor};
 use common::{analyze_json, corplex, shared};
 use corplex::syntax::accurate::model::{
-    self, AccurateConfig, EncoderShape, Pooling, TrainSettings,
+    self, AccurateConfig, EncoderShape, Pooling, TrainSettings, WordShape,
 };
 use corplex::syntax::accurate::train::{train, AccurateTrainConfig};
 use corplex::syntax::conllu;
@@ -64,6 +64,7 @@ fn tiny_encoder(dir: &Path) {
             init: None,
         },
         tokenizer: None,
+        word_shape: WordShape::None,
     };
     let mut t = HashMap::new();
     let mut state = 12345u64;
@@ -182,6 +183,7 @@ fn tiny_config(out: &Path) -> AccurateTrainConfig {
         label_dim: 8,
         dropout: 0.1,
         pooling: Pooling::First,
+        word_shape: WordShape::None,
         checkpoint_every: 2,
         resume: false,
         init: None,
@@ -593,6 +595,45 @@ fn training_can_start_from_an_accurate_model() {
         c["train"]["init"].as_str(),
         Some(tiny_model().display().to_string().as_str())
     );
+    // shape vectors added to a model without them start at zero, at
+    // either place: with both learning rates 0 the model tags and parses
+    // as the one it started from
+    let d = data();
+    let dev = conllu::read_file(&d.dev[0]).unwrap();
+    let words: Vec<Vec<&str>> = dev
+        .iter()
+        .take(40)
+        .map(|s| s.words.iter().map(|w| w.form.as_str()).collect())
+        .collect();
+    let before = corplex::syntax::accurate::Accurate::load(tiny_model()).unwrap();
+    let parsed = before.analyze(&words).unwrap();
+    for (place, name) in [(WordShape::Words, "words"), (WordShape::Pieces, "pieces")] {
+        let shaped_out = tmp.path().join(name);
+        let shaped = AccurateTrainConfig {
+            word_shape: place,
+            out: shaped_out.clone(),
+            ..cfg.clone()
+        };
+        train(&shaped).unwrap();
+        let s = load(&shaped_out);
+        assert_eq!(s.len(), b.len() + 1);
+        assert_eq!(s["heads.shape.weight"].dims(), &[7, 32]);
+        let after = corplex::syntax::accurate::Accurate::load(&shaped_out).unwrap();
+        assert_eq!(after.config().word_shape, place);
+        assert_eq!(after.analyze(&words).unwrap(), parsed, "{name}");
+        // a shaped model cannot start a run with the vectors elsewhere
+        let e = train(&AccurateTrainConfig {
+            init: Some(shaped_out.clone()),
+            out: tmp.path().join(format!("{name}-moved")),
+            ..cfg.clone()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("word_shape") && e.contains("--word-shape"),
+            "{e}"
+        );
+    }
     let wider = AccurateTrainConfig {
         arc_dim: 32,
         out: tmp.path().join("wider"),

@@ -70,6 +70,12 @@ pub struct AccurateTrainArgs {
     /// Accurate only: piece pooling, `first` or `mean`.
     #[arg(long, default_value = "first", value_parser = ["first", "mean"])]
     pub pooling: String,
+    /// Accurate only: add a learned vector for each word's letter case
+    /// (the encoder is uncased) to the word vectors after the encoder
+    /// (`words`) or to every piece's input embedding (`pieces`); 15 % of
+    /// the training sentences are shown caseless each step.
+    #[arg(long, default_value = "none", value_parser = ["none", "words", "pieces"])]
+    pub word_shape: String,
     /// Accurate only: optimizer steps between checkpoints (OUT/checkpoint/).
     #[arg(long, default_value_t = 200)]
     pub checkpoint_every: usize,
@@ -90,7 +96,7 @@ pub struct AccurateTrainArgs {
 pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
     #[cfg(feature = "transformer")]
     {
-        use crate::syntax::accurate::model::Pooling;
+        use crate::syntax::accurate::model::{Pooling, WordShape};
         use crate::syntax::accurate::train::{train, AccurateTrainConfig};
         let a = &t.accurate;
         let encoder = a.encoder.clone().ok_or_else(|| {
@@ -116,6 +122,11 @@ pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
                 Pooling::Mean
             } else {
                 Pooling::First
+            },
+            word_shape: match a.word_shape.as_str() {
+                "words" => WordShape::Words,
+                "pieces" => WordShape::Pieces,
+                _ => WordShape::None,
             },
             checkpoint_every: a.checkpoint_every,
             resume: a.resume,

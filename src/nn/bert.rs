@@ -228,6 +228,18 @@ impl BertEncoder {
 
     /// Hidden states `[B, T, hidden]` for ids `[B, T]` and a 0/1 attention mask.
     pub fn forward(&self, ids: &Tensor, mask: &Tensor) -> CResult<Tensor> {
+        self.forward_with(ids, mask, None)
+    }
+
+    /// [`BertEncoder::forward`] with `extra` `[B, T, hidden]` added to the
+    /// input embeddings (before their LayerNorm), as the segment embeddings
+    /// are.
+    pub fn forward_with(
+        &self,
+        ids: &Tensor,
+        mask: &Tensor,
+        extra: Option<&Tensor>,
+    ) -> CResult<Tensor> {
         let (b, t) = ids.dims2()?;
         let h = self.config.hidden_size;
         let nh = self.config.num_attention_heads;
@@ -240,6 +252,10 @@ impl BertEncoder {
             .reshape((b, t, h))?
             .broadcast_add(&self.pos.index_select(&pos, 0)?.unsqueeze(0)?)?
             .broadcast_add(&self.typ.get(0)?)?;
+        let x = match extra {
+            Some(e) => (x + e)?,
+            None => x,
+        };
         let mut x = self.emb_norm.forward(&x)?;
         // Padding keys get a large negative bias, as transformers does.
         let bias = ((mask.to_dtype(x.dtype())? - 1.0)? * f32::MAX as f64)?.reshape((b, 1, 1, t))?;

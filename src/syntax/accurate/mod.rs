@@ -105,6 +105,11 @@ mod load {
         pub labels: Vec<usize>,
     }
 
+    /// A sentence, or a piece of one that fits the position table: its
+    /// index, its first word's index, the pieces and the shape class of
+    /// each of its words.
+    type Unit = (usize, usize, Vec<Vec<u32>>, Vec<u32>);
+
     /// The loaded accurate pipeline: network, tokenizer, device.
     pub struct Accurate {
         /// The network.
@@ -317,11 +322,17 @@ mod load {
         /// Tag and parse sentences (gold-tokenized words).
         pub fn analyze(&self, sents: &[Vec<&str>]) -> Result<Vec<Predicted>> {
             let max = self.max_pieces();
-            // units: (sentence, first word, pieces per word), each fitting
-            let mut units: Vec<(usize, usize, Vec<Vec<u32>>)> = Vec::new();
+            // units: (sentence, first word, pieces per word, word shapes),
+            // each fitting
+            let mut units: Vec<Unit> = Vec::new();
             for (si, words) in sents.iter().enumerate() {
                 let pieces = self.pieces(words)?;
-                for (c, chunk) in pieces.chunks(max.max(1)).enumerate() {
+                let shapes = model::word_shapes(words);
+                for (c, (chunk, sh)) in pieces
+                    .chunks(max.max(1))
+                    .zip(shapes.chunks(max.max(1)))
+                    .enumerate()
+                {
                     let mut chunk = chunk.to_vec();
                     let total: usize = chunk.iter().map(Vec::len).sum();
                     if total > max {
@@ -330,7 +341,7 @@ mod load {
                             p.truncate(cap);
                         }
                     }
-                    units.push((si, c * max.max(1), chunk));
+                    units.push((si, c * max.max(1), chunk, sh.to_vec()));
                 }
             }
             let mut out: Vec<Predicted> = sents
@@ -343,7 +354,7 @@ mod load {
                 })
                 .collect();
             let mut order: Vec<usize> = (0..units.len()).collect();
-            let len = |u: &(usize, usize, Vec<Vec<u32>>)| u.2.iter().map(Vec::len).sum::<usize>();
+            let len = |u: &Unit| u.2.iter().map(Vec::len).sum::<usize>();
             order.sort_by_key(|&i| (len(&units[i]), i));
             let mut at = 0;
             while at < order.len() {
@@ -355,8 +366,7 @@ mod load {
                 {
                     end += 1;
                 }
-                let batch: Vec<&(usize, usize, Vec<Vec<u32>>)> =
-                    order[at..end].iter().map(|&i| &units[i]).collect();
+                let batch: Vec<&Unit> = order[at..end].iter().map(|&i| &units[i]).collect();
                 let res = self.run_batch(&batch).map_err(crate::nn::cerr)?;
                 for (u, p) in batch.iter().zip(res) {
                     let o = &mut out[u.0];
@@ -372,14 +382,13 @@ mod load {
             Ok(out)
         }
 
-        fn run_batch(
-            &self,
-            units: &[&(usize, usize, Vec<Vec<u32>>)],
-        ) -> candle_core::Result<Vec<Predicted>> {
+        fn run_batch(&self, units: &[&Unit]) -> candle_core::Result<Vec<Predicted>> {
             let pieces: Vec<&[Vec<u32>]> = units.iter().map(|u| u.2.as_slice()).collect();
+            let shapes: Vec<&[u32]> = units.iter().map(|u| u.3.as_slice()).collect();
             let c = &self.net.config;
             let b = model::make_batch(
                 &pieces,
+                &shapes,
                 self.cls,
                 self.sep,
                 self.pad,

@@ -153,6 +153,68 @@ pub struct AccurateConfig {
     /// absent. Training records the encoder's file instead of copying it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tokenizer: Option<String>,
+    /// Where a learned vector for each word's letter case ([`word_shapes`],
+    /// tensor `heads.shape.weight`) is added: the encoder is uncased, so
+    /// without it `Paris` and `paris` look the same.
+    #[serde(default, skip_serializing_if = "WordShape::is_none")]
+    pub word_shape: WordShape,
+}
+
+/// Where an accurate model adds its word-shape vectors.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WordShape {
+    /// No shape vectors.
+    #[default]
+    None,
+    /// To the pooled word vectors, after the encoder (the heads see case).
+    Words,
+    /// To every piece's input embedding, before the encoder (its layers
+    /// see case in context).
+    Pieces,
+}
+
+impl WordShape {
+    /// No shape vectors.
+    pub fn is_none(&self) -> bool {
+        *self == WordShape::None
+    }
+}
+
+/// Word-shape classes of [`word_shapes`] (0 is the root slot).
+pub const SHAPES: usize = 7;
+
+/// The letter-case class of each word of a sentence, from 1:
+/// 1 every word of a sentence without any uppercase letter (a caseless
+/// sentence: command form, transcribed speech; case tells nothing there);
+/// otherwise 2 starts lowercase, 3 capitalised (not the first word),
+/// 4 capitalised first word, 5 all capitals (two letters or more), 6 no
+/// letter first (numbers, punctuation, symbols).
+pub fn word_shapes(words: &[&str]) -> Vec<u32> {
+    if !words.iter().any(|w| w.chars().any(char::is_uppercase)) {
+        return vec![1; words.len()];
+    }
+    words
+        .iter()
+        .enumerate()
+        .map(|(i, w)| {
+            let first = w.chars().next().unwrap_or(' ');
+            let letters = w.chars().filter(|c| c.is_alphabetic()).count();
+            if first.is_lowercase() {
+                2
+            } else if letters >= 2 && !w.chars().any(char::is_lowercase) {
+                5
+            } else if first.is_uppercase() {
+                if i == 0 {
+                    4
+                } else {
+                    3
+                }
+            } else {
+                6
+            }
+        })
+        .collect()
 }
 
 /// The `format` of an accurate model's `config.json`.
@@ -185,6 +247,7 @@ pub fn head_shapes(c: &AccurateConfig) -> Vec<(String, Vec<usize>)> {
         ("lab.bias", vec![r]),
     ]
     .into_iter()
+    .chain((!c.word_shape.is_none()).then(|| ("shape.weight", vec![SHAPES, h])))
     .map(|(n, s)| (format!("heads.{n}"), s))
     .collect()
 }
@@ -236,10 +299,14 @@ pub fn init_heads(c: &AccurateConfig, seed: u64, dev: &Device) -> CResult<HashMa
     let mut out = HashMap::new();
     for (name, shape) in head_shapes(c) {
         let n: usize = shape.iter().product();
-        let zero =
-            name.ends_with("bias") || name == "heads.lab.bilinear" || name == "heads.arc.weight";
+        let zero = name.ends_with("bias")
+            || name == "heads.lab.bilinear"
+            || name == "heads.arc.weight"
+            || name == "heads.shape.weight";
         let data: Vec<f32> = if zero {
-            // Dozat & Manning start the biaffine matrices at zero
+            // Dozat & Manning start the biaffine matrices at zero; the
+            // shape vectors start at zero so that `--init` from a model
+            // without them starts from that model's outputs
             vec![0.0; n]
         } else {
             let fan: usize = shape.iter().rev().take(2).sum();
@@ -263,6 +330,12 @@ pub struct Batch {
     /// Additive bias `[B, 1, N]` (f32): 0 for candidate heads (the root and
     /// the sentence's words), a large negative number for padding slots.
     pub head_bias: Tensor,
+    /// Word-shape class of each slot `[B, N]` (u32; 0 for the root and
+    /// padding), read by [`WordShape::Words`] models.
+    pub shapes: Tensor,
+    /// Word-shape class of each piece `[B, T]` (u32; its word's; 0 for
+    /// `[CLS]`, `[SEP]` and padding), read by [`WordShape::Pieces`] models.
+    pub piece_shapes: Tensor,
     /// Words per sentence.
     pub lens: Vec<usize>,
 }
@@ -298,6 +371,8 @@ pub struct Biaffine {
     lab_u: Tensor,
     lab_w: Tensor,
     lab_b: Tensor,
+    /// Shape vectors `[SHAPES, H]` (`word_shape` models).
+    shape: Option<Tensor>,
 }
 
 /// Dropout masks drawn from a seeded generator (candle's CPU generator
@@ -363,14 +438,31 @@ impl Biaffine {
             lab_u: get("lab.bilinear")?,
             lab_w: get("lab.linear")?,
             lab_b: get("lab.bias")?,
+            shape: if config.word_shape.is_none() {
+                None
+            } else {
+                Some(get("shape.weight")?)
+            },
             config,
         })
     }
 
     /// Tags and arc scores; `drop` applies dropout (training).
     pub fn forward(&self, b: &Batch, mut drop: Option<&mut Dropout>) -> CResult<Scores> {
-        let hidden = self.encoder.forward(&b.ids, &b.mask)?; // [B, T, H]
+        let shape = |sh: &Tensor, ids: &Tensor| -> CResult<Tensor> {
+            let (bsz, n) = ids.dims2()?;
+            let v = sh.index_select(&ids.flatten_all()?, 0)?; // [B·n, H]
+            v.reshape((bsz, n, sh.dim(1)?))
+        };
+        let extra = match (&self.shape, self.config.word_shape) {
+            (Some(sh), WordShape::Pieces) => Some(shape(sh, &b.piece_shapes)?), // [B, T, H]
+            _ => None,
+        };
+        let hidden = self.encoder.forward_with(&b.ids, &b.mask, extra.as_ref())?; // [B, T, H]
         let mut words = b.pool.matmul(&hidden)?; // [B, N, H]
+        if let (Some(sh), WordShape::Words) = (&self.shape, self.config.word_shape) {
+            words = (words + shape(sh, &b.shapes)?)?;
+        }
         let mut dropped = |x: Tensor| -> CResult<Tensor> {
             match drop.as_deref_mut() {
                 Some(d) => d.apply(&x),
@@ -425,9 +517,11 @@ impl Biaffine {
 pub const NEG: f32 = -1e9;
 
 /// Build a [`Batch`] from each sentence's pieces: `pieces[s][w]` the piece
-/// ids of word `w`, already cut to fit the position table.
+/// ids of word `w`, already cut to fit the position table, and `shapes[s][w]`
+/// its [`word_shapes`] class.
 pub fn make_batch(
     pieces: &[&[Vec<u32>]],
+    shapes: &[&[u32]],
     cls: u32,
     sep: u32,
     pad: u32,
@@ -446,7 +540,10 @@ pub fn make_batch(
     let mut mask = vec![0u32; bsz * t];
     let mut pool = vec![0f32; bsz * n * t];
     let mut head_bias = vec![NEG; bsz * n];
-    for (b, words) in pieces.iter().enumerate() {
+    let mut shape = vec![0u32; bsz * n];
+    let mut piece_shape = vec![0u32; bsz * t];
+    for (b, (words, sh)) in pieces.iter().zip(shapes).enumerate() {
+        shape[b * n + 1..b * n + 1 + sh.len()].copy_from_slice(sh);
         let row = &mut ids[b * t..(b + 1) * t];
         let mut at = 0;
         row[at] = cls;
@@ -463,6 +560,7 @@ pub fn make_batch(
                 }
             }
             row[at..at + p.len()].copy_from_slice(p);
+            piece_shape[b * t + at..b * t + at + p.len()].fill(sh.get(w).copied().unwrap_or(0));
             at += p.len();
         }
         row[at] = sep;
@@ -475,6 +573,8 @@ pub fn make_batch(
         mask: Tensor::from_vec(mask, (bsz, t), dev)?,
         pool: Tensor::from_vec(pool, (bsz, n, t), dev)?,
         head_bias: Tensor::from_vec(head_bias, (bsz, 1, n), dev)?,
+        shapes: Tensor::from_vec(shape, (bsz, n), dev)?,
+        piece_shapes: Tensor::from_vec(piece_shape, (bsz, t), dev)?,
         lens,
     })
 }
@@ -488,4 +588,20 @@ pub fn nll(logits: &Tensor, gold: &Tensor, weight: &Tensor) -> CResult<Tensor> {
         .squeeze(D::Minus1)?;
     let count = weight.sum_all()?.to_scalar::<f32>()?.max(1.0);
     ((picked * weight)?.sum_all()? * (-1.0 / count as f64))?.to_dtype(DType::F32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::word_shapes;
+
+    #[test]
+    fn word_shapes_mark_case_and_caseless_sentences() {
+        assert_eq!(word_shapes(&["pick", "up", "the", "can"]), [1, 1, 1, 1]);
+        assert_eq!(word_shapes(&["i", "fly", "to", "boston", "."]), [1; 5]);
+        assert_eq!(
+            word_shapes(&["Paris", "is", "in", "France", ",", "USA", "3", "I"]),
+            [4, 2, 2, 3, 6, 5, 6, 3]
+        );
+        assert!(word_shapes(&[]).is_empty());
+    }
 }

@@ -20,12 +20,14 @@ use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor, Var};
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::load::{check_tensors, read_weights, save_f16, save_raw, tokenizer};
-use super::model::{self, AccurateConfig, Biaffine, Dropout, EncoderShape, Pooling, TrainSettings};
+use super::model::{
+    self, AccurateConfig, Biaffine, Dropout, EncoderShape, Pooling, TrainSettings, WordShape,
+};
 use super::Accurate;
 use crate::error::{Error, Location, Result};
 use crate::syntax::conllu::{self, Sentence};
@@ -65,6 +67,8 @@ pub struct AccurateTrainConfig {
     pub dropout: f32,
     /// Piece pooling.
     pub pooling: Pooling,
+    /// Learn a vector per word shape ([`model::word_shapes`]), added here.
+    pub word_shape: WordShape,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
     /// Continue from `OUT/checkpoint/`.
@@ -83,6 +87,8 @@ pub struct AccurateTrainConfig {
 /// One sentence, ready for batching.
 struct Example {
     pieces: Vec<Vec<u32>>,
+    /// [`model::word_shapes`] of the words.
+    shapes: Vec<u32>,
     upos: Vec<u32>,
     /// `u32::MAX` where the treebank has no XPOS.
     xpos: Vec<u32>,
@@ -219,6 +225,8 @@ impl Params {
 /// The weights of the accurate model in `dir` as f32, for `--init`: its
 /// config must have this run's encoder shape, head widths, pooling and
 /// label sets (the network is the same, only its starting point differs).
+/// A model without shape vectors may start a `--word-shape` run: they
+/// start at zero, so the network starts from that model's outputs.
 fn init_weights(dir: &Path, config: &AccurateConfig) -> Result<HashMap<String, Tensor>> {
     let cp = dir.join("config.json");
     let c = super::load::read_config(&cp)?;
@@ -243,7 +251,20 @@ fn init_weights(dir: &Path, config: &AccurateConfig) -> Result<HashMap<String, T
     if (c.arc_dim, c.label_dim, c.pooling) != (config.arc_dim, config.label_dim, config.pooling) {
         return Err(field("arc_dim", "the head widths or pooling"));
     }
-    read_weights(&dir.join("model.safetensors"), config)
+    if !c.word_shape.is_none() && c.word_shape != config.word_shape {
+        return Err(field(
+            "word_shape",
+            "the word-shape vectors' place differs from this run's (--word-shape)",
+        ));
+    }
+    let mut w = read_weights(&dir.join("model.safetensors"), &c)?;
+    if c.word_shape.is_none() && !config.word_shape.is_none() {
+        let h = config.encoder.hidden_size;
+        let zero =
+            Tensor::zeros((model::SHAPES, h), DType::F32, &Device::Cpu).map_err(crate::nn::cerr)?;
+        w.insert("heads.shape.weight".to_string(), zero);
+    }
+    Ok(w)
 }
 
 /// Fine-tune and save the best epoch into `out` (config.json,
@@ -324,6 +345,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
             init: a.init.as_ref().map(|p| p.display().to_string()),
         },
         tokenizer: Some(relative_to(&a.out, &tok_path)?),
+        word_shape: a.word_shape,
     };
     let mut config = config;
     if config.xpos.is_empty() || config.labels.is_empty() {
@@ -378,6 +400,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
         }
         examples.push(Example {
             pieces,
+            shapes: model::word_shapes(&words),
             upos: s.words.iter().map(|w| ui[w.upos.as_str()]).collect(),
             xpos: s
                 .words
@@ -612,7 +635,12 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
     Ok(state.history)
 }
 
-/// The loss of one batch (dropout masks from the seed and the step).
+/// Share of training sentences shown caseless in each step (`word_shape`
+/// models).
+const CASELESS_SHARE: f64 = 0.15;
+
+/// The loss of one batch (dropout masks and caseless sentences from the
+/// seed and the step).
 fn step_loss(
     net: &Biaffine,
     exs: &[&Example],
@@ -622,7 +650,23 @@ fn step_loss(
     dev: &Device,
 ) -> candle_core::Result<Tensor> {
     let pieces: Vec<&[Vec<u32>]> = exs.iter().map(|e| e.pieces.as_slice()).collect();
-    let b = model::make_batch(&pieces, cls, sep, pad, net.config.pooling, dev)?;
+    // a seeded share of the sentences is shown caseless (shape 1 on every
+    // word), as command-form text is: the shape vectors then never teach
+    // that a lowercase word is no proper noun
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x5ca1_ab1e).wrapping_add(step as u64));
+    let caseless: Vec<Vec<u32>> = exs
+        .iter()
+        .map(|e| {
+            if rng.random::<f64>() < CASELESS_SHARE {
+                vec![1; e.shapes.len()]
+            } else {
+                e.shapes.clone()
+            }
+        })
+        .collect();
+    let shapes: Vec<&[u32]> = caseless.iter().map(Vec::as_slice).collect();
+    let b = model::make_batch(&pieces, &shapes, cls, sep, pad, net.config.pooling, dev)?;
     let mut drop = Dropout::new(
         net.config.dropout,
         seed.wrapping_mul(0x9e37_79b9).wrapping_add(step as u64),

@@ -453,8 +453,8 @@ fn weights_that_do_not_match_the_config_are_exit_2() {
 }
 
 /// The shipped model (`models/accurate/`, loaded by default) on the first
-/// 300 sentences of EWT test and Atis test (measured at commit: 96.69 /
-/// 88.80 and 98.22 / 93.83; gold tokens): a regression
+/// 300 sentences of EWT test and Atis test (measured at commit: 96.90 /
+/// 88.94 and 98.31 / 94.00; gold tokens): a regression
 /// bound a few points under the scores measured when it was committed
 /// (models/README.md gives the full test sets' scores). Both sets are
 /// held out from its training and model selection.
@@ -507,11 +507,12 @@ fn the_shipped_model_loads_by_default_and_parses_held_out_sentences() {
     let cfg: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["format"], model::FORMAT);
+    assert_eq!(cfg["word_shape"], "pieces");
 }
 
 /// Regression bounds (UPOS, UAS) of the shipped model on the first 300
 /// sentences of EWT test and Atis test (measured when it was committed:
-/// 96.69 / 88.80 and 98.22 / 93.83; the fast models: about 95 / 84).
+/// 96.90 / 88.94 and 98.31 / 94.00; the fast models: about 95 / 84).
 const SHIPPED_EWT: (f64, f64) = (95.0, 86.0);
 const SHIPPED_ATIS: (f64, f64) = (97.0, 92.5);
 

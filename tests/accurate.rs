@@ -276,6 +276,45 @@ fn training_is_reproducible_and_the_model_loads() {
     }
 }
 
+/// Training with word-shape vectors on the pieces is reproducible too (the
+/// caseless sentences of each step come from the seed), and the vectors
+/// learn: the saved `heads.shape.weight` is no longer zero.
+#[test]
+fn shaped_training_is_reproducible() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let out = tmp.path().join(name);
+        train(&AccurateTrainConfig {
+            epochs: 1,
+            word_shape: WordShape::Pieces,
+            ..tiny_config(&out)
+        })
+        .unwrap();
+        out
+    };
+    let (a, b) = (run("a"), run("b"));
+    for f in ["config.json", "model.safetensors"] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between two runs with the same seed"
+        );
+    }
+    let t = candle_core::safetensors::load(a.join("model.safetensors"), &Device::Cpu).unwrap();
+    let largest = t["heads.shape.weight"]
+        .to_dtype(candle_core::DType::F32)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(largest > 0.0, "the shape vectors stayed at zero");
+}
+
 #[test]
 fn accurate_parses_are_single_rooted_trees() {
     let o = corplex(&[

@@ -224,6 +224,21 @@ fn copy_model(to: &Path) -> PathBuf {
     dst
 }
 
+/// The tensors of a model folder's `model.safetensors`.
+fn weights(dir: &Path) -> HashMap<String, Tensor> {
+    candle_core::safetensors::load(dir.join("model.safetensors"), &Device::Cpu).unwrap()
+}
+
+/// The largest absolute value of a tensor, as f32.
+fn max_abs(t: &Tensor) -> f32 {
+    t.to_dtype(candle_core::DType::F32)
+        .and_then(|x| x.abs())
+        .and_then(|x| x.flatten_all())
+        .and_then(|x| x.max(0))
+        .and_then(|x| x.to_scalar::<f32>())
+        .unwrap()
+}
+
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -300,18 +315,7 @@ fn shaped_training_is_reproducible() {
             "{f} differs between two runs with the same seed"
         );
     }
-    let t = candle_core::safetensors::load(a.join("model.safetensors"), &Device::Cpu).unwrap();
-    let largest = t["heads.shape.weight"]
-        .to_dtype(candle_core::DType::F32)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let largest = max_abs(&weights(&a)["heads.shape.weight"]);
     assert!(largest > 0.0, "the shape vectors stayed at zero");
 }
 
@@ -479,7 +483,7 @@ fn weights_that_do_not_match_the_config_are_exit_2() {
     );
     // f32 weights where f16 are expected
     let m = copy_model(&tmp.path().join("d"));
-    let t = candle_core::safetensors::load(m.join("model.safetensors"), &Device::Cpu).unwrap();
+    let t = weights(&m);
     let f32s: HashMap<String, Tensor> = t
         .into_iter()
         .map(|(k, v)| (k, v.to_dtype(candle_core::DType::F32).unwrap()))
@@ -610,24 +614,11 @@ fn training_can_start_from_an_accurate_model() {
     };
     train(&cfg).unwrap();
     // the same values (the optimizer's `- 0` may turn a −0.0 into +0.0)
-    let load = |d: &Path| {
-        candle_core::safetensors::load(d.join("model.safetensors"), &Device::Cpu).unwrap()
-    };
-    let (a, b) = (load(&out), load(tiny_model()));
+    let (a, b) = (weights(&out), weights(tiny_model()));
     assert_eq!(a.len(), b.len());
     for (k, t) in &a {
-        let d = (t.to_dtype(candle_core::DType::F32).unwrap()
-            - b[k].to_dtype(candle_core::DType::F32).unwrap())
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
-        assert_eq!(d, 0.0, "{k}");
+        let f32 = |x: &Tensor| x.to_dtype(candle_core::DType::F32).unwrap();
+        assert_eq!(max_abs(&(f32(t) - f32(&b[k])).unwrap()), 0.0, "{k}");
     }
     let c: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("config.json")).unwrap()).unwrap();
@@ -655,7 +646,7 @@ fn training_can_start_from_an_accurate_model() {
             ..cfg.clone()
         };
         train(&shaped).unwrap();
-        let s = load(&shaped_out);
+        let s = weights(&shaped_out);
         assert_eq!(s.len(), b.len() + 1);
         assert_eq!(s["heads.shape.weight"].dims(), &[7, 32]);
         let after = corplex::syntax::accurate::Accurate::load(&shaped_out).unwrap();

@@ -389,10 +389,8 @@ mod load {
             let b = model::make_batch(
                 &pieces,
                 &shapes,
-                self.cls,
-                self.sep,
-                self.pad,
-                c.pooling,
+                [self.cls, self.sep, self.pad],
+                c,
                 &self.device,
             )?;
             let s = self.net.forward(&b, None)?;

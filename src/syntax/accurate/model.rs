@@ -330,12 +330,11 @@ pub struct Batch {
     /// Additive bias `[B, 1, N]` (f32): 0 for candidate heads (the root and
     /// the sentence's words), a large negative number for padding slots.
     pub head_bias: Tensor,
-    /// Word-shape class of each slot `[B, N]` (u32; 0 for the root and
-    /// padding), read by [`WordShape::Words`] models.
-    pub shapes: Tensor,
-    /// Word-shape class of each piece `[B, T]` (u32; its word's; 0 for
-    /// `[CLS]`, `[SEP]` and padding), read by [`WordShape::Pieces`] models.
-    pub piece_shapes: Tensor,
+    /// Word-shape classes (u32) where the model has shape vectors: of each
+    /// slot `[B, N]` for [`WordShape::Words`] (0 for the root and padding),
+    /// of each piece `[B, T]` for [`WordShape::Pieces`] (its word's; 0 for
+    /// `[CLS]`, `[SEP]` and padding).
+    pub shapes: Option<Tensor>,
     /// Words per sentence.
     pub lens: Vec<usize>,
 }
@@ -449,19 +448,22 @@ impl Biaffine {
 
     /// Tags and arc scores; `drop` applies dropout (training).
     pub fn forward(&self, b: &Batch, mut drop: Option<&mut Dropout>) -> CResult<Scores> {
-        let shape = |sh: &Tensor, ids: &Tensor| -> CResult<Tensor> {
-            let (bsz, n) = ids.dims2()?;
-            let v = sh.index_select(&ids.flatten_all()?, 0)?; // [B·n, H]
-            v.reshape((bsz, n, sh.dim(1)?))
-        };
-        let extra = match (&self.shape, self.config.word_shape) {
-            (Some(sh), WordShape::Pieces) => Some(shape(sh, &b.piece_shapes)?), // [B, T, H]
+        // the shape vector of each piece [B, T, H] (`pieces`) or of each
+        // slot [B, N, H] (`words`)
+        let shapes = match (&self.shape, &b.shapes) {
+            (Some(sh), Some(ids)) => {
+                let (bsz, n) = ids.dims2()?;
+                let v = sh.index_select(&ids.flatten_all()?, 0)?; // [B·n, H]
+                Some(v.reshape((bsz, n, sh.dim(1)?))?)
+            }
             _ => None,
         };
-        let hidden = self.encoder.forward_with(&b.ids, &b.mask, extra.as_ref())?; // [B, T, H]
+        let at = self.config.word_shape;
+        let extra = shapes.as_ref().filter(|_| at == WordShape::Pieces);
+        let hidden = self.encoder.forward_with(&b.ids, &b.mask, extra)?; // [B, T, H]
         let mut words = b.pool.matmul(&hidden)?; // [B, N, H]
-        if let (Some(sh), WordShape::Words) = (&self.shape, self.config.word_shape) {
-            words = (words + shape(sh, &b.shapes)?)?;
+        if let Some(v) = shapes.as_ref().filter(|_| at == WordShape::Words) {
+            words = (words + v)?;
         }
         let mut dropped = |x: Tensor| -> CResult<Tensor> {
             match drop.as_deref_mut() {
@@ -516,16 +518,16 @@ impl Biaffine {
 /// The large negative score of impossible heads.
 pub const NEG: f32 = -1e9;
 
-/// Build a [`Batch`] from each sentence's pieces: `pieces[s][w]` the piece
-/// ids of word `w`, already cut to fit the position table, and `shapes[s][w]`
-/// its [`word_shapes`] class.
+/// Build a [`Batch`] for a model of config `c` from each sentence's pieces:
+/// `pieces[s][w]` the piece ids of word `w`, already cut to fit the
+/// position table, and `shapes[s][w]` its [`word_shapes`] class (read only
+/// when `c` has shape vectors, so it may be empty otherwise); `[cls, sep,
+/// pad]` the special pieces.
 pub fn make_batch(
     pieces: &[&[Vec<u32>]],
     shapes: &[&[u32]],
-    cls: u32,
-    sep: u32,
-    pad: u32,
-    pooling: Pooling,
+    [cls, sep, pad]: [u32; 3],
+    c: &AccurateConfig,
     dev: &Device,
 ) -> CResult<Batch> {
     let bsz = pieces.len();
@@ -542,8 +544,11 @@ pub fn make_batch(
     let mut head_bias = vec![NEG; bsz * n];
     let mut shape = vec![0u32; bsz * n];
     let mut piece_shape = vec![0u32; bsz * t];
-    for (b, (words, sh)) in pieces.iter().zip(shapes).enumerate() {
-        shape[b * n + 1..b * n + 1 + sh.len()].copy_from_slice(sh);
+    for (b, words) in pieces.iter().enumerate() {
+        let sh = shapes.get(b).copied().unwrap_or_default();
+        if c.word_shape == WordShape::Words {
+            shape[b * n + 1..b * n + 1 + sh.len()].copy_from_slice(sh);
+        }
         let row = &mut ids[b * t..(b + 1) * t];
         let mut at = 0;
         row[at] = cls;
@@ -551,7 +556,7 @@ pub fn make_batch(
         pool[b * n * t] = 1.0;
         for (w, p) in words.iter().enumerate() {
             let slot = (b * n + w + 1) * t;
-            match pooling {
+            match c.pooling {
                 Pooling::First => pool[slot + at] = 1.0,
                 Pooling::Mean => {
                     for k in 0..p.len() {
@@ -560,7 +565,9 @@ pub fn make_batch(
                 }
             }
             row[at..at + p.len()].copy_from_slice(p);
-            piece_shape[b * t + at..b * t + at + p.len()].fill(sh.get(w).copied().unwrap_or(0));
+            if c.word_shape == WordShape::Pieces {
+                piece_shape[b * t + at..b * t + at + p.len()].fill(sh.get(w).copied().unwrap_or(0));
+            }
             at += p.len();
         }
         row[at] = sep;
@@ -573,8 +580,11 @@ pub fn make_batch(
         mask: Tensor::from_vec(mask, (bsz, t), dev)?,
         pool: Tensor::from_vec(pool, (bsz, n, t), dev)?,
         head_bias: Tensor::from_vec(head_bias, (bsz, 1, n), dev)?,
-        shapes: Tensor::from_vec(shape, (bsz, n), dev)?,
-        piece_shapes: Tensor::from_vec(piece_shape, (bsz, t), dev)?,
+        shapes: match c.word_shape {
+            WordShape::None => None,
+            WordShape::Words => Some(Tensor::from_vec(shape, (bsz, n), dev)?),
+            WordShape::Pieces => Some(Tensor::from_vec(piece_shape, (bsz, t), dev)?),
+        },
         lens,
     })
 }

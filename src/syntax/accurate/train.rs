@@ -653,20 +653,23 @@ fn step_loss(
     // a seeded share of the sentences is shown caseless (shape 1 on every
     // word), as command-form text is: the shape vectors then never teach
     // that a lowercase word is no proper noun
-    let mut rng =
-        ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x5ca1_ab1e).wrapping_add(step as u64));
-    let caseless: Vec<Vec<u32>> = exs
-        .iter()
-        .map(|e| {
-            if rng.random::<f64>() < CASELESS_SHARE {
-                vec![1; e.shapes.len()]
-            } else {
-                e.shapes.clone()
-            }
-        })
-        .collect();
+    let caseless: Vec<Vec<u32>> = if net.config.word_shape.is_none() {
+        Vec::new()
+    } else {
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x5ca1_ab1e).wrapping_add(step as u64));
+        exs.iter()
+            .map(|e| {
+                if rng.random::<f64>() < CASELESS_SHARE {
+                    vec![1; e.shapes.len()]
+                } else {
+                    e.shapes.clone()
+                }
+            })
+            .collect()
+    };
     let shapes: Vec<&[u32]> = caseless.iter().map(Vec::as_slice).collect();
-    let b = model::make_batch(&pieces, &shapes, cls, sep, pad, net.config.pooling, dev)?;
+    let b = model::make_batch(&pieces, &shapes, [cls, sep, pad], &net.config, dev)?;
     let mut drop = Dropout::new(
         net.config.dropout,
         seed.wrapping_mul(0x9e37_79b9).wrapping_add(step as u64),

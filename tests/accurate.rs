@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use candle_core::{Device, Tensor};
 use common::{analyze_json, corplex, shared};
 use corplex::syntax::accurate::model::{
-    self, AccurateConfig, EncoderShape, Pooling, TrainSettings, WordShape,
+    self, AccurateConfig, Decoder, EncoderShape, Pooling, TrainSettings, WordShape,
 };
 use corplex::syntax::accurate::train::{train, AccurateTrainConfig};
 use corplex::syntax::conllu;
@@ -65,6 +65,7 @@ fn tiny_encoder(dir: &Path) {
         },
         tokenizer: None,
         word_shape: WordShape::None,
+        decoder: Decoder::ChuLiuEdmonds,
     };
     let mut t = HashMap::new();
     let mut state = 12345u64;
@@ -184,6 +185,7 @@ fn tiny_config(out: &Path) -> AccurateTrainConfig {
         dropout: 0.1,
         pooling: Pooling::First,
         word_shape: WordShape::None,
+        decoder: Decoder::Eisner,
         checkpoint_every: 2,
         resume: false,
         init: None,
@@ -352,6 +354,60 @@ fn accurate_parses_are_single_rooted_trees() {
     }
 }
 
+/// No arc of the sentence crosses another (heads as `head_indices`
+/// gives them: a root is its own head).
+fn projective(heads: &[usize]) -> bool {
+    let arcs: Vec<(usize, usize)> = (0..heads.len())
+        .filter(|&d| heads[d] != d)
+        .map(|d| (heads[d].min(d), heads[d].max(d)))
+        .collect();
+    arcs.iter()
+        .all(|&(a, b)| arcs.iter().all(|&(c, d)| !(a < c && c < b && b < d)))
+}
+
+/// `decoder` in config.json picks the tree decoder: training records
+/// `eisner` (projective trees only), `chu-liu-edmonds` gives trees of any
+/// shape, and a config without the key decodes as `chu-liu-edmonds`,
+/// as models made before the key did.
+#[test]
+fn the_configured_decoder_shapes_the_trees() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = copy_model(tmp.path());
+    let path = m.join("config.json");
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(cfg["decoder"], "eisner");
+    let ewt_dev = nlp().join("ud_english_ewt/en_ewt-ud-dev.conllu");
+    let dev = head(&ewt_dev, 300, &tmp.path().join("dev.conllu"));
+    let parse = |cfg: &serde_json::Value| {
+        std::fs::write(&path, cfg.to_string()).unwrap();
+        let o = corplex(&[
+            "syntax",
+            "parse",
+            "--syntax",
+            "accurate",
+            "--syntax-model",
+            m.to_str().unwrap(),
+            dev.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let sents = conllu::read(std::io::Cursor::new(o.stdout), Path::new("stdout")).unwrap();
+        let crossing = sents
+            .iter()
+            .filter(|s| !projective(&s.head_indices()))
+            .count();
+        (crossing, sents.len())
+    };
+    let (eisner, n) = parse(&cfg);
+    assert!(n >= 300, "{n} sentences");
+    assert_eq!(eisner, 0, "Eisner trees cross");
+    cfg["decoder"] = "chu-liu-edmonds".into();
+    let (cle, _) = parse(&cfg);
+    assert!(cle > 0, "no crossing tree from Chu-Liu/Edmonds");
+    cfg.as_object_mut().unwrap().remove("decoder");
+    assert_eq!(parse(&cfg).0, cle);
+}
+
 #[test]
 fn syntax_is_recorded_in_metrics_json() {
     let tmp = tempfile::tempdir().unwrap();
@@ -497,7 +553,7 @@ fn weights_that_do_not_match_the_config_are_exit_2() {
 
 /// The shipped model (`models/accurate/`, loaded by default) on the first
 /// 300 sentences of EWT test and Atis test (measured at commit: 96.90 /
-/// 88.94 and 98.31 / 94.00; gold tokens): a regression
+/// 89.49 and 98.31 / 94.28 with Eisner decoding; gold tokens): a regression
 /// bound a few points under the scores measured when it was committed
 /// (models/README.md gives the full test sets' scores). Both sets are
 /// held out from its training and model selection.
@@ -551,11 +607,12 @@ fn the_shipped_model_loads_by_default_and_parses_held_out_sentences() {
         serde_json::from_slice(&std::fs::read(dir.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["format"], model::FORMAT);
     assert_eq!(cfg["word_shape"], "pieces");
+    assert_eq!(cfg["decoder"], "eisner");
 }
 
 /// Regression bounds (UPOS, UAS) of the shipped model on the first 300
 /// sentences of EWT test and Atis test (measured when it was committed:
-/// 96.90 / 88.94 and 98.31 / 94.00; the fast models: about 95 / 84).
+/// 96.90 / 89.49 and 98.31 / 94.28; the fast models: about 95 / 84).
 const SHIPPED_EWT: (f64, f64) = (95.0, 86.0);
 const SHIPPED_ATIS: (f64, f64) = (97.0, 92.5);
 

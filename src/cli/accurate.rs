@@ -76,6 +76,11 @@ pub struct AccurateTrainArgs {
     /// the training sentences are shown caseless each step.
     #[arg(long, default_value = "none", value_parser = ["none", "words", "pieces"])]
     pub word_shape: String,
+    /// Accurate only: how arc scores become trees, here and when the model
+    /// is used (recorded in config.json): `eisner`, the best projective
+    /// tree, or `chu-liu-edmonds`, the best tree of any shape.
+    #[arg(long, default_value = "eisner", value_parser = ["eisner", "chu-liu-edmonds"])]
+    pub decoder: String,
     /// Accurate only: optimizer steps between checkpoints (OUT/checkpoint/).
     #[arg(long, default_value_t = 200)]
     pub checkpoint_every: usize,
@@ -96,7 +101,7 @@ pub struct AccurateTrainArgs {
 pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
     #[cfg(feature = "transformer")]
     {
-        use crate::syntax::accurate::model::{Pooling, WordShape};
+        use crate::syntax::accurate::model::{Decoder, Pooling, WordShape};
         use crate::syntax::accurate::train::{train, AccurateTrainConfig};
         let a = &t.accurate;
         let encoder = a.encoder.clone().ok_or_else(|| {
@@ -127,6 +132,11 @@ pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
                 "words" => WordShape::Words,
                 "pieces" => WordShape::Pieces,
                 _ => WordShape::None,
+            },
+            decoder: if a.decoder == "chu-liu-edmonds" {
+                Decoder::ChuLiuEdmonds
+            } else {
+                Decoder::Eisner
             },
             checkpoint_every: a.checkpoint_every,
             resume: a.resume,

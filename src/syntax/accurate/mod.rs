@@ -87,7 +87,7 @@ mod load {
     use candle_core::{DType, Device, Tensor, D};
     use tokenizers::Tokenizer;
 
-    use super::model::{self, AccurateConfig, Biaffine};
+    use super::model::{self, AccurateConfig, Biaffine, Decoder};
     use super::mst;
     use crate::error::{Error, Location, Result};
 
@@ -405,7 +405,10 @@ mod load {
                 let m: Vec<Vec<f64>> = (0..=len)
                     .map(|d| (0..=len).map(|h| arcs[k][d][h] as f64).collect())
                     .collect();
-                let h = mst::decode(&m);
+                let h = match c.decoder {
+                    Decoder::ChuLiuEdmonds => mst::decode(&m),
+                    Decoder::Eisner => mst::decode_projective(&m),
+                };
                 for d in 1..=len {
                     heads_slot[k * n + d] = h[d] as u32;
                 }

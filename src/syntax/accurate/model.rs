@@ -158,6 +158,25 @@ pub struct AccurateConfig {
     /// without it `Paris` and `paris` look the same.
     #[serde(default, skip_serializing_if = "WordShape::is_none")]
     pub word_shape: WordShape,
+    /// How the arc scores become a tree; configs that name none decode
+    /// with [`Decoder::ChuLiuEdmonds`], as they did when they were made.
+    #[serde(default)]
+    pub decoder: Decoder,
+}
+
+/// How an accurate model turns its arc scores into a tree (both give one
+/// root and a well-formed tree; [`super::mst`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Decoder {
+    /// The best tree of any shape: maximum spanning arborescence
+    /// (Chu–Liu/Edmonds).
+    #[default]
+    ChuLiuEdmonds,
+    /// The best projective tree, no arc crossing another (Eisner 1996):
+    /// English treebanks are 98 % projective sentences, and the arc
+    /// scorer alone crosses arcs far more often.
+    Eisner,
 }
 
 /// Where an accurate model adds its word-shape vectors.

@@ -60,6 +60,124 @@ pub fn decode(scores: &[Vec<f64>]) -> Vec<usize> {
     heads
 }
 
+/// Heads of the best *projective* tree (Eisner 1996), in the form of
+/// [`decode`]: exactly one word takes the root, and no arc crosses
+/// another. `scores` is as for [`decode`]; non-finite scores count as the
+/// worst arcs. O(n³) time, O(n²) memory; ties go to the first split.
+pub fn decode_projective(scores: &[Vec<f64>]) -> Vec<usize> {
+    let n = scores.len();
+    if n <= 1 {
+        return vec![0; n];
+    }
+    let arc = |h: usize, d: usize| {
+        let v = scores[d][h];
+        if v.is_finite() {
+            v
+        } else {
+            -1e30
+        }
+    };
+    // charts over the words 1..n (the root is added at the end, with one
+    // child); index i * n + j for the span i..=j
+    // cr: complete, head i; cl: complete, head j;
+    // ir: incomplete, arc i → j; il: incomplete, arc j → i
+    let idx = |i: usize, j: usize| i * n + j;
+    let neg = f64::NEG_INFINITY;
+    let (mut cr, mut cl) = (vec![neg; n * n], vec![neg; n * n]);
+    let (mut ir, mut il) = (vec![neg; n * n], vec![neg; n * n]);
+    // split points, for reading the tree back
+    let (mut bcr, mut bcl) = (vec![0usize; n * n], vec![0usize; n * n]);
+    let (mut bir, mut bil) = (vec![0usize; n * n], vec![0usize; n * n]);
+    for i in 1..n {
+        cr[idx(i, i)] = 0.0;
+        cl[idx(i, i)] = 0.0;
+    }
+    for w in 1..n - 1 {
+        for i in 1..n - w {
+            let j = i + w;
+            // incomplete: cr[i][k] + cl[k+1][j]
+            let (mut best, mut at) = (neg, i);
+            for k in i..j {
+                let v = cr[idx(i, k)] + cl[idx(k + 1, j)];
+                if v > best {
+                    best = v;
+                    at = k;
+                }
+            }
+            ir[idx(i, j)] = best + arc(i, j);
+            il[idx(i, j)] = best + arc(j, i);
+            bir[idx(i, j)] = at;
+            bil[idx(i, j)] = at;
+            // complete, head i: ir[i][k] + cr[k][j]
+            let (mut best, mut at) = (neg, j);
+            for k in i + 1..=j {
+                let v = ir[idx(i, k)] + cr[idx(k, j)];
+                if v > best {
+                    best = v;
+                    at = k;
+                }
+            }
+            cr[idx(i, j)] = best;
+            bcr[idx(i, j)] = at;
+            // complete, head j: cl[i][k] + il[k][j]
+            let (mut best, mut at) = (neg, i);
+            for k in i..j {
+                let v = cl[idx(i, k)] + il[idx(k, j)];
+                if v > best {
+                    best = v;
+                    at = k;
+                }
+            }
+            cl[idx(i, j)] = best;
+            bcl[idx(i, j)] = at;
+        }
+    }
+    // the root's one child r: its left span 1..=r and right span r..n-1
+    let (mut best, mut root) = (neg, 1);
+    for r in 1..n {
+        let v = cl[idx(1, r)] + cr[idx(r, n - 1)] + arc(0, r);
+        if v > best {
+            best = v;
+            root = r;
+        }
+    }
+    let mut heads = vec![0usize; n];
+    // (kind, i, j): 0 cr, 1 cl, 2 ir, 3 il
+    let mut todo = vec![(1u8, 1, root), (0u8, root, n - 1)];
+    while let Some((kind, i, j)) = todo.pop() {
+        if i == j {
+            continue;
+        }
+        let x = idx(i, j);
+        match kind {
+            0 => {
+                let k = bcr[x];
+                todo.push((2, i, k));
+                todo.push((0, k, j));
+            }
+            1 => {
+                let k = bcl[x];
+                todo.push((1, i, k));
+                todo.push((3, k, j));
+            }
+            2 => {
+                heads[j] = i;
+                let k = bir[x];
+                todo.push((0, i, k));
+                todo.push((1, k + 1, j));
+            }
+            _ => {
+                heads[i] = j;
+                let k = bil[x];
+                todo.push((0, i, k));
+                todo.push((1, k + 1, j));
+            }
+        }
+    }
+    heads[0] = 0;
+    heads
+}
+
 /// The best arborescence rooted at 0 of the dense graph `s[d][h]`
 /// (`-inf` = no arc), by recursive cycle contraction (O(n³)).
 fn chu_liu_edmonds(s: &[Vec<f64>]) -> Vec<usize> {
@@ -172,8 +290,18 @@ mod tests {
         (1..heads.len()).map(|d| s[d][heads[d]]).sum()
     }
 
-    /// The best single-root tree by enumerating every head assignment.
-    fn brute(s: &[Vec<f64>]) -> f64 {
+    /// No arc crosses another (the root, node 0, at the left end).
+    fn is_projective(heads: &[usize]) -> bool {
+        let arcs: Vec<(usize, usize)> = (1..heads.len())
+            .map(|d| (heads[d].min(d), heads[d].max(d)))
+            .collect();
+        arcs.iter()
+            .all(|&(a, b)| arcs.iter().all(|&(c, d)| !(a < c && c < b && b < d)))
+    }
+
+    /// The best single-root tree by enumerating every head assignment
+    /// (projective trees only with `projective`).
+    fn brute_of(s: &[Vec<f64>], projective: bool) -> f64 {
         let n = s.len();
         let mut heads = vec![0usize; n];
         let mut best = f64::NEG_INFINITY;
@@ -184,11 +312,15 @@ mod tests {
                 *h = c % n;
                 c /= n;
             }
-            if is_tree(&heads) {
+            if is_tree(&heads) && (!projective || is_projective(&heads)) {
                 best = best.max(score(s, &heads));
             }
         }
         best
+    }
+
+    fn brute(s: &[Vec<f64>]) -> f64 {
+        brute_of(s, false)
     }
 
     fn random(n: usize, rng: &mut rand_chacha::ChaCha8Rng) -> Vec<Vec<f64>> {
@@ -208,6 +340,44 @@ mod tests {
                 let (got, want) = (score(&s, &h), brute(&s));
                 assert!((got - want).abs() < 1e-9, "n={n}: {got} vs {want}");
             }
+        }
+    }
+
+    #[test]
+    fn projective_optimal_against_brute_force() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut crossing = 0;
+        for n in 2..=7 {
+            for _ in 0..40 {
+                let s = random(n, &mut rng);
+                let h = decode_projective(&s);
+                assert!(is_tree(&h) && is_projective(&h), "{h:?}");
+                let (got, want) = (score(&s, &h), brute_of(&s, true));
+                assert!((got - want).abs() < 1e-9, "n={n}: {got} vs {want}");
+                crossing += usize::from(!is_projective(&decode(&s)));
+            }
+        }
+        // the unconstrained decoder found crossing trees, so the
+        // constraint was exercised
+        assert!(crossing > 10, "{crossing}");
+    }
+
+    #[test]
+    fn projective_keeps_a_projective_best_tree_and_one_root() {
+        let mut s = vec![vec![0.0; 4]; 4];
+        s[1][0] = 5.0;
+        s[2][1] = 5.0;
+        s[3][2] = 5.0;
+        assert_eq!(decode_projective(&s), vec![0, 0, 1, 2]);
+        let s: Vec<Vec<f64>> = (0..6)
+            .map(|_| (0..6).map(|h| if h == 0 { 10.0 } else { 0.0 }).collect())
+            .collect();
+        let h = decode_projective(&s);
+        assert!(is_tree(&h), "{h:?}");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        for n in [10, 40, 120] {
+            let h = decode_projective(&random(n, &mut rng));
+            assert!(is_tree(&h) && is_projective(&h), "{h:?}");
         }
     }
 

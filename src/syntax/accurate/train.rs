@@ -26,7 +26,8 @@ use serde::{Deserialize, Serialize};
 
 use super::load::{check_tensors, read_weights, save_f16, save_raw, tokenizer};
 use super::model::{
-    self, AccurateConfig, Biaffine, Dropout, EncoderShape, Pooling, TrainSettings, WordShape,
+    self, AccurateConfig, Biaffine, Decoder, Dropout, EncoderShape, Pooling, TrainSettings,
+    WordShape,
 };
 use super::Accurate;
 use crate::error::{Error, Location, Result};
@@ -69,6 +70,8 @@ pub struct AccurateTrainConfig {
     pub pooling: Pooling,
     /// Learn a vector per word shape ([`model::word_shapes`]), added here.
     pub word_shape: WordShape,
+    /// How the model's arc scores become trees (dev scores included).
+    pub decoder: Decoder,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
     /// Continue from `OUT/checkpoint/`.
@@ -346,6 +349,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
         },
         tokenizer: Some(relative_to(&a.out, &tok_path)?),
         word_shape: a.word_shape,
+        decoder: a.decoder,
     };
     let mut config = config;
     if config.xpos.is_empty() || config.labels.is_empty() {

@@ -66,6 +66,7 @@ fn tiny_encoder(dir: &Path) {
         tokenizer: None,
         word_shape: WordShape::None,
         decoder: Decoder::ChuLiuEdmonds,
+        tag_pairs: Vec::new(),
     };
     let mut t = HashMap::new();
     let mut state = 12345u64;
@@ -408,6 +409,61 @@ fn the_configured_decoder_shapes_the_trees() {
     assert_eq!(parse(&cfg).0, cle);
 }
 
+/// Training records the (UPOS, XPOS) pairs of its data in `tag_pairs`,
+/// and a model with them tags every word with one of those pairs; without
+/// the key each head picks apart, and the tiny model then pairs tags that
+/// training never saw together.
+#[test]
+fn tag_pairs_keep_the_two_tag_heads_consistent() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = copy_model(tmp.path());
+    let path = m.join("config.json");
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    // the pairs of the training files, as the files give them
+    let mut want = std::collections::BTreeSet::new();
+    for f in &data().train {
+        for s in conllu::read_file(f).unwrap() {
+            for w in &s.words {
+                if w.xpos != "_" {
+                    want.insert((w.upos.clone(), w.xpos.clone()));
+                }
+            }
+        }
+    }
+    let got: std::collections::BTreeSet<(String, String)> = cfg["tag_pairs"]
+        .as_array()
+        .expect("tag_pairs recorded")
+        .iter()
+        .map(|p| (p[0].as_str().unwrap().into(), p[1].as_str().unwrap().into()))
+        .collect();
+    assert_eq!(got, want);
+    let ewt_dev = nlp().join("ud_english_ewt/en_ewt-ud-dev.conllu");
+    let dev = head(&ewt_dev, 300, &tmp.path().join("dev.conllu"));
+    let unseen = |cfg: &serde_json::Value| {
+        std::fs::write(&path, cfg.to_string()).unwrap();
+        let o = corplex(&[
+            "syntax",
+            "parse",
+            "--syntax",
+            "accurate",
+            "--syntax-model",
+            m.to_str().unwrap(),
+            dev.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let sents = conllu::read(std::io::Cursor::new(o.stdout), Path::new("stdout")).unwrap();
+        sents
+            .iter()
+            .flat_map(|s| &s.words)
+            .filter(|w| !want.contains(&(w.upos.clone(), w.xpos.clone())))
+            .count()
+    };
+    assert_eq!(unseen(&cfg), 0);
+    cfg.as_object_mut().unwrap().remove("tag_pairs");
+    assert!(unseen(&cfg) > 0, "the heads agreed without tag_pairs");
+}
+
 #[test]
 fn syntax_is_recorded_in_metrics_json() {
     let tmp = tempfile::tempdir().unwrap();
@@ -499,6 +555,12 @@ fn a_malformed_config_is_exit_2_naming_file_and_line() {
         &eval_with(&m2),
         &["config.json", "format", "corplex-accurate-1"],
     );
+    let m3 = copy_model(&tmp.path().join("pairs"));
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(m3.join("config.json")).unwrap()).unwrap();
+    cfg["tag_pairs"] = serde_json::json!([["NOUN", "NN"], ["NOUN", "NOT-A-TAG"]]);
+    std::fs::write(m3.join("config.json"), cfg.to_string()).unwrap();
+    assert_exit2(&eval_with(&m3), &["config.json", "tag_pairs", "NOT-A-TAG"]);
 }
 
 #[test]
@@ -608,6 +670,7 @@ fn the_shipped_model_loads_by_default_and_parses_held_out_sentences() {
     assert_eq!(cfg["format"], model::FORMAT);
     assert_eq!(cfg["word_shape"], "pieces");
     assert_eq!(cfg["decoder"], "eisner");
+    assert!(cfg["tag_pairs"].as_array().is_some_and(|p| p.len() > 90));
 }
 
 /// Regression bounds (UPOS, UAS) of the shipped model on the first 300

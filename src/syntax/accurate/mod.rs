@@ -120,6 +120,8 @@ mod load {
         pad: u32,
         unk: u32,
         device: Device,
+        /// [`AccurateConfig::tag_pairs`] as (UPOS, XPOS) indices.
+        pairs: Vec<(usize, usize)>,
     }
 
     fn bad(path: &Path, msg: impl Into<String>) -> Error {
@@ -248,6 +250,14 @@ mod load {
         if !c.labels.iter().any(|l| l == "root") {
             return Err(field("labels", "expected a `root` label".into()));
         }
+        for [u, x] in &c.tag_pairs {
+            if !c.upos.contains(u) || !c.xpos.contains(x) {
+                return Err(field(
+                    "tag_pairs",
+                    format!("[{u:?}, {x:?}]: expected a tag of `upos` and one of `xpos`"),
+                ));
+            }
+        }
         Ok(c)
     }
 
@@ -277,7 +287,15 @@ mod load {
             device: Device,
         ) -> Accurate {
             let [cls, sep, pad, unk] = ids;
+            let c = &net.config;
+            let at = |v: &[String], t: &str| v.iter().position(|x| x == t);
+            let pairs = c
+                .tag_pairs
+                .iter()
+                .filter_map(|[u, x]| Some((at(&c.upos, u)?, at(&c.xpos, x)?)))
+                .collect();
             Accurate {
+                pairs,
                 net,
                 tok,
                 cls,
@@ -382,6 +400,48 @@ mod load {
             Ok(out)
         }
 
+        /// UPOS and XPOS of every slot `[B][N]`: the best of each apart, or,
+        /// with tag pairs, the best pair (summed log-probabilities; ties go to
+        /// the first pair).
+        fn tags(
+            &self,
+            s: &model::Scores,
+        ) -> candle_core::Result<(Vec<Vec<usize>>, Vec<Vec<usize>>)> {
+            let to_usize = |v: Vec<Vec<u32>>| -> Vec<Vec<usize>> {
+                v.into_iter()
+                    .map(|r| r.into_iter().map(|t| t as usize).collect())
+                    .collect()
+            };
+            if self.pairs.is_empty() {
+                let upos = s.upos.argmax(D::Minus1)?.to_vec2()?;
+                let xpos = s.xpos.argmax(D::Minus1)?.to_vec2()?;
+                return Ok((to_usize(upos), to_usize(xpos)));
+            }
+            let up: Vec<Vec<Vec<f32>>> =
+                candle_nn::ops::log_softmax(&s.upos, D::Minus1)?.to_vec3()?;
+            let xp: Vec<Vec<Vec<f32>>> =
+                candle_nn::ops::log_softmax(&s.xpos, D::Minus1)?.to_vec3()?;
+            let (mut upos, mut xpos) = (Vec::new(), Vec::new());
+            for (u, x) in up.iter().zip(&xp) {
+                let mut best_u = Vec::with_capacity(u.len());
+                let mut best_x = Vec::with_capacity(u.len());
+                for (pu, px) in u.iter().zip(x) {
+                    let mut best = (f32::NEG_INFINITY, self.pairs[0]);
+                    for &(i, j) in &self.pairs {
+                        let v = pu[i] + px[j];
+                        if v > best.0 {
+                            best = (v, (i, j));
+                        }
+                    }
+                    best_u.push(best.1 .0);
+                    best_x.push(best.1 .1);
+                }
+                upos.push(best_u);
+                xpos.push(best_x);
+            }
+            Ok((upos, xpos))
+        }
+
         fn run_batch(&self, units: &[&Unit]) -> candle_core::Result<Vec<Predicted>> {
             let pieces: Vec<&[Vec<u32>]> = units.iter().map(|u| u.2.as_slice()).collect();
             let shapes: Vec<&[u32]> = units.iter().map(|u| u.3.as_slice()).collect();
@@ -394,8 +454,7 @@ mod load {
                 &self.device,
             )?;
             let s = self.net.forward(&b, None)?;
-            let upos: Vec<Vec<u32>> = s.upos.argmax(D::Minus1)?.to_vec2()?;
-            let xpos: Vec<Vec<u32>> = s.xpos.argmax(D::Minus1)?.to_vec2()?;
+            let (upos, xpos) = self.tags(&s)?;
             let arcs: Vec<Vec<Vec<f32>>> =
                 candle_nn::ops::log_softmax(&s.arcs, D::Minus1)?.to_vec3()?;
             let n = b.lens.iter().copied().max().unwrap_or(0) + 1;
@@ -420,8 +479,8 @@ mod load {
                 .iter()
                 .enumerate()
                 .map(|(k, &len)| Predicted {
-                    upos: (1..=len).map(|i| upos[k][i] as usize).collect(),
-                    xpos: (1..=len).map(|i| xpos[k][i] as usize).collect(),
+                    upos: upos[k][1..=len].to_vec(),
+                    xpos: xpos[k][1..=len].to_vec(),
                     heads: (1..=len)
                         .map(|i| {
                             if trees[k][i] == 0 {

@@ -162,6 +162,35 @@ pub struct AccurateConfig {
     /// with [`Decoder::ChuLiuEdmonds`], as they did when they were made.
     #[serde(default)]
     pub decoder: Decoder,
+    /// The (UPOS, XPOS) pairs of the training words that have both. When
+    /// present, each word gets
+    /// the pair of these with the highest summed log-probability instead
+    /// of the best UPOS and the best XPOS apart (the two heads then cannot
+    /// disagree, as `NOUN` with `VB` would).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tag_pairs: Vec<[String; 2]>,
+}
+
+/// [`AccurateConfig::tag_pairs`] of training words given as (UPOS, XPOS):
+/// the pairs whose tags are both in `upos` and `xpos` (words without an
+/// XPOS, `_`, give none), in the order of the tag lists.
+pub fn tag_pairs<'a>(
+    words: impl Iterator<Item = (&'a str, &'a str)>,
+    upos: &[String],
+    xpos: &[String],
+) -> Vec<[String; 2]> {
+    let mut seen = std::collections::BTreeSet::new();
+    for (u, x) in words {
+        if let (Some(i), Some(j)) = (
+            upos.iter().position(|t| t == u),
+            xpos.iter().position(|t| t == x),
+        ) {
+            seen.insert((i, j));
+        }
+    }
+    seen.into_iter()
+        .map(|(i, j)| [upos[i].clone(), xpos[j].clone()])
+        .collect()
 }
 
 /// How an accurate model turns its arc scores into a tree (both give one

@@ -350,8 +350,16 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
         tokenizer: Some(relative_to(&a.out, &tok_path)?),
         word_shape: a.word_shape,
         decoder: a.decoder,
+        tag_pairs: Vec::new(),
     };
     let mut config = config;
+    config.tag_pairs = model::tag_pairs(
+        train_s
+            .iter()
+            .flat_map(|s| s.words.iter().map(|w| (w.upos.as_str(), w.xpos.as_str()))),
+        &config.upos,
+        &config.xpos,
+    );
     if config.xpos.is_empty() || config.labels.is_empty() {
         return Err(Error::Usage(
             "the training files have no XPOS or no relations".into(),

@@ -110,6 +110,9 @@ mod load {
     /// each of its words.
     type Unit = (usize, usize, Vec<Vec<u32>>, Vec<u32>);
 
+    /// A tag id per slot of each sentence of a batch, `[B][N]`.
+    type SlotTags = Vec<Vec<usize>>;
+
     /// The loaded accurate pipeline: network, tokenizer, device.
     pub struct Accurate {
         /// The network.
@@ -403,10 +406,7 @@ mod load {
         /// UPOS and XPOS of every slot `[B][N]`: the best of each apart, or,
         /// with tag pairs, the best pair (summed log-probabilities; ties go to
         /// the first pair).
-        fn tags(
-            &self,
-            s: &model::Scores,
-        ) -> candle_core::Result<(Vec<Vec<usize>>, Vec<Vec<usize>>)> {
+        fn tags(&self, s: &model::Scores) -> candle_core::Result<(SlotTags, SlotTags)> {
             let to_usize = |v: Vec<Vec<u32>>| -> Vec<Vec<usize>> {
                 v.into_iter()
                     .map(|r| r.into_iter().map(|t| t as usize).collect())

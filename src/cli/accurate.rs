@@ -81,6 +81,11 @@ pub struct AccurateTrainArgs {
     /// tree, or `chu-liu-edmonds`, the best tree of any shape.
     #[arg(long, default_value = "eisner", value_parser = ["eisner", "chu-liu-edmonds"])]
     pub decoder: String,
+    /// Accurate only: do not record the training words' (UPOS, XPOS) pairs
+    /// in config.json (`tag_pairs`), so each word's UPOS and XPOS are
+    /// chosen apart, here and when the model is used.
+    #[arg(long)]
+    pub no_tag_pairs: bool,
     /// Accurate only: optimizer steps between checkpoints (OUT/checkpoint/).
     #[arg(long, default_value_t = 200)]
     pub checkpoint_every: usize,
@@ -133,6 +138,7 @@ pub fn train(t: &super::syntax::TrainArgs) -> Result<()> {
                 "pieces" => WordShape::Pieces,
                 _ => WordShape::None,
             },
+            tag_pairs: !a.no_tag_pairs,
             decoder: if a.decoder == "chu-liu-edmonds" {
                 Decoder::ChuLiuEdmonds
             } else {

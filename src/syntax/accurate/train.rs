@@ -72,6 +72,9 @@ pub struct AccurateTrainConfig {
     pub word_shape: WordShape,
     /// How the model's arc scores become trees (dev scores included).
     pub decoder: Decoder,
+    /// Record the training words' (UPOS, XPOS) pairs
+    /// ([`AccurateConfig::tag_pairs`]; dev scores use them too).
+    pub tag_pairs: bool,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
     /// Continue from `OUT/checkpoint/`.
@@ -353,13 +356,15 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
         tag_pairs: Vec::new(),
     };
     let mut config = config;
-    config.tag_pairs = model::tag_pairs(
-        train_s
-            .iter()
-            .flat_map(|s| s.words.iter().map(|w| (w.upos.as_str(), w.xpos.as_str()))),
-        &config.upos,
-        &config.xpos,
-    );
+    if a.tag_pairs {
+        config.tag_pairs = model::tag_pairs(
+            train_s
+                .iter()
+                .flat_map(|s| s.words.iter().map(|w| (w.upos.as_str(), w.xpos.as_str()))),
+            &config.upos,
+            &config.xpos,
+        );
+    }
     if config.xpos.is_empty() || config.labels.is_empty() {
         return Err(Error::Usage(
             "the training files have no XPOS or no relations".into(),

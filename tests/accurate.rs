@@ -323,22 +323,27 @@ fn shaped_training_is_reproducible() {
     assert!(largest > 0.0, "the shape vectors stayed at zero");
 }
 
-#[test]
-fn accurate_parses_are_single_rooted_trees() {
+/// `syntax parse --syntax accurate` of `file` with the model in `model`.
+fn parse_accurate(model: &Path, file: &Path) -> Vec<conllu::Sentence> {
     let o = corplex(&[
         "syntax",
         "parse",
         "--syntax",
         "accurate",
         "--syntax-model",
-        tiny_model().to_str().unwrap(),
-        nlp()
-            .join("ud_english_atis/en_atis-ud-test.conllu")
-            .to_str()
-            .unwrap(),
+        model.to_str().unwrap(),
+        file.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let sents = conllu::read(std::io::Cursor::new(o.stdout), Path::new("stdout")).unwrap();
+    conllu::read(std::io::Cursor::new(o.stdout), Path::new("stdout")).unwrap()
+}
+
+#[test]
+fn accurate_parses_are_single_rooted_trees() {
+    let sents = parse_accurate(
+        tiny_model(),
+        &nlp().join("ud_english_atis/en_atis-ud-test.conllu"),
+    );
     assert!(sents.len() > 500);
     for s in &sents {
         let roots = s.words.iter().filter(|w| w.head == 0).count();
@@ -353,6 +358,38 @@ fn accurate_parses_are_single_rooted_trees() {
                 assert!(steps <= heads.len(), "cycle in {:?}", s.text());
             }
         }
+    }
+}
+
+/// A copy of the tiny model whose `config.json` a test rewrites, and the
+/// first 300 sentences of EWT dev to parse with it.
+struct Configurable {
+    _tmp: tempfile::TempDir,
+    model: PathBuf,
+    dev: PathBuf,
+}
+
+impl Configurable {
+    fn new() -> Configurable {
+        let tmp = tempfile::tempdir().unwrap();
+        let model = copy_model(tmp.path());
+        let ewt_dev = nlp().join("ud_english_ewt/en_ewt-ud-dev.conllu");
+        let dev = head(&ewt_dev, 300, &tmp.path().join("dev.conllu"));
+        Configurable {
+            _tmp: tmp,
+            model,
+            dev,
+        }
+    }
+
+    fn config(&self) -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(self.model.join("config.json")).unwrap()).unwrap()
+    }
+
+    /// `syntax parse --syntax accurate` of the dev sentences with `cfg`.
+    fn parse(&self, cfg: &serde_json::Value) -> Vec<conllu::Sentence> {
+        std::fs::write(self.model.join("config.json"), cfg.to_string()).unwrap();
+        parse_accurate(&self.model, &self.dev)
     }
 }
 
@@ -373,27 +410,11 @@ fn projective(heads: &[usize]) -> bool {
 /// as models made before the key did.
 #[test]
 fn the_configured_decoder_shapes_the_trees() {
-    let tmp = tempfile::tempdir().unwrap();
-    let m = copy_model(tmp.path());
-    let path = m.join("config.json");
-    let mut cfg: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let m = Configurable::new();
+    let mut cfg = m.config();
     assert_eq!(cfg["decoder"], "eisner");
-    let ewt_dev = nlp().join("ud_english_ewt/en_ewt-ud-dev.conllu");
-    let dev = head(&ewt_dev, 300, &tmp.path().join("dev.conllu"));
     let parse = |cfg: &serde_json::Value| {
-        std::fs::write(&path, cfg.to_string()).unwrap();
-        let o = corplex(&[
-            "syntax",
-            "parse",
-            "--syntax",
-            "accurate",
-            "--syntax-model",
-            m.to_str().unwrap(),
-            dev.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let sents = conllu::read(std::io::Cursor::new(o.stdout), Path::new("stdout")).unwrap();
+        let sents = m.parse(cfg);
         let crossing = sents
             .iter()
             .filter(|s| !projective(&s.head_indices()))
@@ -416,11 +437,8 @@ fn the_configured_decoder_shapes_the_trees() {
 /// training never saw together.
 #[test]
 fn tag_pairs_keep_the_two_tag_heads_consistent() {
-    let tmp = tempfile::tempdir().unwrap();
-    let m = copy_model(tmp.path());
-    let path = m.join("config.json");
-    let mut cfg: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let m = Configurable::new();
+    let mut cfg = m.config();
     // the pairs of the training files, as the files give them
     let mut want = std::collections::BTreeSet::new();
     for f in &data().train {
@@ -439,22 +457,8 @@ fn tag_pairs_keep_the_two_tag_heads_consistent() {
         .map(|p| (p[0].as_str().unwrap().into(), p[1].as_str().unwrap().into()))
         .collect();
     assert_eq!(got, want);
-    let ewt_dev = nlp().join("ud_english_ewt/en_ewt-ud-dev.conllu");
-    let dev = head(&ewt_dev, 300, &tmp.path().join("dev.conllu"));
     let unseen = |cfg: &serde_json::Value| {
-        std::fs::write(&path, cfg.to_string()).unwrap();
-        let o = corplex(&[
-            "syntax",
-            "parse",
-            "--syntax",
-            "accurate",
-            "--syntax-model",
-            m.to_str().unwrap(),
-            dev.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let sents = conllu::read(std::io::Cursor::new(o.stdout), Path::new("stdout")).unwrap();
-        sents
+        m.parse(cfg)
             .iter()
             .flat_map(|s| &s.words)
             .filter(|w| !want.contains(&(w.upos.clone(), w.xpos.clone())))

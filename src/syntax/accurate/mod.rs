@@ -10,7 +10,8 @@
 //!   `tokenizer` (relative to the folder), else `tokenizer.json` in it.
 //!
 //! Files: [`model`] (the network), [`train`] (fine-tuning), [`mst`] (the
-//! tree decoder, Chu–Liu/Edmonds with one root). Loading checks every file
+//! tree decoders: Eisner's projective one and Chu–Liu/Edmonds, both with
+//! one root). Loading checks every file
 //! against the config; a problem is one line naming the file and what was
 //! expected (exit status 2).
 

@@ -1,13 +1,19 @@
-//! Maximum spanning arborescence (Chu–Liu/Edmonds) with exactly one child
-//! of the root: the decoder of the `accurate` parser, which turns a dense
-//! matrix of arc scores into a well-formed dependency tree.
+//! The tree decoders of the `accurate` parser, which turn a dense matrix
+//! of arc scores into a well-formed dependency tree with exactly one child
+//! of the root (the model's `decoder` picks one):
+//!
+//! - [`decode`]: the maximum spanning arborescence (Chu–Liu/Edmonds), the
+//!   best tree of any shape;
+//! - [`decode_projective`]: the best projective tree (Eisner 1996), no arc
+//!   crossing another.
 //!
 //! Node 0 is the artificial root; `scores[d][h]` is the score of the arc
 //! from head `h` to dependent `d` (row = dependent, as the biaffine scorer
-//! writes them). The single-root constraint is the usual reduction: every
-//! root arc loses the same large constant, so the best arborescence uses as
-//! few root arcs as possible (one), and among single-root trees the
-//! constant does not change the order.
+//! writes them). For Chu–Liu/Edmonds the single-root constraint is the
+//! usual reduction: every root arc loses the same large constant, so the
+//! best arborescence uses as few root arcs as possible (one), and among
+//! single-root trees the constant does not change the order. Eisner's
+//! charts leave the root out and give it one child at the end.
 
 /// Heads of the best tree: `heads[d]` for `d` in `1..n` (`heads[0]` is 0),
 /// with exactly one `d` whose head is 0. `scores` is square, `n ≥ 2`;

@@ -91,62 +91,30 @@ pub fn decode_projective(scores: &[Vec<f64>]) -> Vec<usize> {
     let neg = f64::NEG_INFINITY;
     let (mut cr, mut cl) = (vec![neg; n * n], vec![neg; n * n]);
     let (mut ir, mut il) = (vec![neg; n * n], vec![neg; n * n]);
-    // split points, for reading the tree back
-    let (mut bcr, mut bcl) = (vec![0usize; n * n], vec![0usize; n * n]);
-    let (mut bir, mut bil) = (vec![0usize; n * n], vec![0usize; n * n]);
+    // split points, for reading the tree back (both incomplete spans of
+    // i..=j split at the same point)
+    let (mut bcr, mut bcl, mut bi) = (
+        vec![0usize; n * n],
+        vec![0usize; n * n],
+        vec![0usize; n * n],
+    );
     for i in 1..n {
         cr[idx(i, i)] = 0.0;
         cl[idx(i, i)] = 0.0;
     }
     for w in 1..n - 1 {
         for i in 1..n - w {
-            let j = i + w;
-            // incomplete: cr[i][k] + cl[k+1][j]
-            let (mut best, mut at) = (neg, i);
-            for k in i..j {
-                let v = cr[idx(i, k)] + cl[idx(k + 1, j)];
-                if v > best {
-                    best = v;
-                    at = k;
-                }
-            }
-            ir[idx(i, j)] = best + arc(i, j);
-            il[idx(i, j)] = best + arc(j, i);
-            bir[idx(i, j)] = at;
-            bil[idx(i, j)] = at;
-            // complete, head i: ir[i][k] + cr[k][j]
-            let (mut best, mut at) = (neg, j);
-            for k in i + 1..=j {
-                let v = ir[idx(i, k)] + cr[idx(k, j)];
-                if v > best {
-                    best = v;
-                    at = k;
-                }
-            }
-            cr[idx(i, j)] = best;
-            bcr[idx(i, j)] = at;
-            // complete, head j: cl[i][k] + il[k][j]
-            let (mut best, mut at) = (neg, i);
-            for k in i..j {
-                let v = cl[idx(i, k)] + il[idx(k, j)];
-                if v > best {
-                    best = v;
-                    at = k;
-                }
-            }
-            cl[idx(i, j)] = best;
-            bcl[idx(i, j)] = at;
+            let (j, x) = (i + w, idx(i, i + w));
+            let (best, k) = best_of(i..j, |k| cr[idx(i, k)] + cl[idx(k + 1, j)]);
+            ir[x] = best + arc(i, j);
+            il[x] = best + arc(j, i);
+            bi[x] = k;
+            (cr[x], bcr[x]) = best_of(i + 1..=j, |k| ir[idx(i, k)] + cr[idx(k, j)]);
+            (cl[x], bcl[x]) = best_of(i..j, |k| cl[idx(i, k)] + il[idx(k, j)]);
         }
     }
     // the root's one child r: its left span 1..=r and right span r..n-1
-    let (mut best, mut root) = (neg, 1);
-    for r in 1..n {
-        let v = cl[idx(1, r)] + cr[idx(r, n - 1)] + arc(0, r);
-        if v > best {
-            best = v;
-            root = r;
-        }
-    }
+    let (_, root) = best_of(1..n, |r| cl[idx(1, r)] + cr[idx(r, n - 1)] + arc(0, r));
     let mut heads = vec![0usize; n];
     // (kind, i, j): 0 cr, 1 cl, 2 ir, 3 il
     let mut todo = vec![(1u8, 1, root), (0u8, root, n - 1)];
@@ -166,15 +134,13 @@ pub fn decode_projective(scores: &[Vec<f64>]) -> Vec<usize> {
                 todo.push((1, i, k));
                 todo.push((3, k, j));
             }
-            2 => {
-                heads[j] = i;
-                let k = bir[x];
-                todo.push((0, i, k));
-                todo.push((1, k + 1, j));
-            }
             _ => {
-                heads[i] = j;
-                let k = bil[x];
+                if kind == 2 {
+                    heads[j] = i;
+                } else {
+                    heads[i] = j;
+                }
+                let k = bi[x];
                 todo.push((0, i, k));
                 todo.push((1, k + 1, j));
             }
@@ -182,6 +148,19 @@ pub fn decode_projective(scores: &[Vec<f64>]) -> Vec<usize> {
     }
     heads[0] = 0;
     heads
+}
+
+/// The highest `f(k)` for `k` in `ks` (not empty) and the first `k` that
+/// gives it.
+fn best_of(ks: impl Iterator<Item = usize>, f: impl Fn(usize) -> f64) -> (f64, usize) {
+    let mut best = (f64::NEG_INFINITY, usize::MAX);
+    for k in ks {
+        let v = f(k);
+        if best.1 == usize::MAX || v > best.0 {
+            best = (v, k);
+        }
+    }
+    best
 }
 
 /// The best arborescence rooted at 0 of the dense graph `s[d][h]`
@@ -368,13 +347,18 @@ mod tests {
         assert!(crossing > 10, "{crossing}");
     }
 
-    #[test]
-    fn projective_keeps_a_projective_best_tree_and_one_root() {
+    /// Scores where the chain 0 → 1 → 2 → 3 is the best tree.
+    fn chain() -> Vec<Vec<f64>> {
         let mut s = vec![vec![0.0; 4]; 4];
         s[1][0] = 5.0;
         s[2][1] = 5.0;
         s[3][2] = 5.0;
-        assert_eq!(decode_projective(&s), vec![0, 0, 1, 2]);
+        s
+    }
+
+    #[test]
+    fn projective_keeps_a_projective_best_tree_and_one_root() {
+        assert_eq!(decode_projective(&chain()), vec![0, 0, 1, 2]);
         let s: Vec<Vec<f64>> = (0..6)
             .map(|_| (0..6).map(|h| if h == 0 { 10.0 } else { 0.0 }).collect())
             .collect();
@@ -416,11 +400,6 @@ mod tests {
 
     #[test]
     fn keeps_a_tree_that_is_already_best() {
-        // a chain 0 → 1 → 2 → 3 scored highest
-        let mut s = vec![vec![0.0; 4]; 4];
-        s[1][0] = 5.0;
-        s[2][1] = 5.0;
-        s[3][2] = 5.0;
-        assert_eq!(decode(&s), vec![0, 0, 1, 2]);
+        assert_eq!(decode(&chain()), vec![0, 0, 1, 2]);
     }
 }

@@ -1,9 +1,9 @@
 //! A fixed-size buffer on transparent huge pages.
 //!
-//! The perceptron tables are read at random: a parse touches ~65 hash
-//! slots per transition, spread over a 16 MB table. On 4 KiB pages almost
+//! The perceptron tables are read at random: a parse touches ~70 hash
+//! slots per transition, spread over a 64 MB table. On 4 KiB pages almost
 //! every one of those reads also misses the TLB; on 2 MiB pages the whole
-//! table needs eight TLB entries. Buffers of at least 1 MiB are therefore
+//! table needs 32 TLB entries. Buffers of at least 1 MiB are therefore
 //! allocated 2 MiB-aligned (smaller ones 64-byte aligned) and, on Linux, marked `MADV_HUGEPAGE` before
 //! they are first written (so the kernel backs them with huge pages where
 //! its THP mode is `always` or `madvise`). Elsewhere, or when the kernel

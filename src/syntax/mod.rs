@@ -18,7 +18,7 @@ pub mod tagger;
 pub mod tree;
 pub mod xpos;
 
-use std::io::{BufReader, BufWriter, Read, Write};
+use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -40,19 +40,20 @@ pub fn save<T: Serialize>(path: &Path, model: &T) -> Result<()> {
     crate::io::write_atomic(path, &bytes)
 }
 
-/// Load a model saved by [`save`].
+/// Load a model saved by [`save`]. The file is read whole and decoded
+/// from memory (decoding through a buffered reader took a third of the
+/// parser's load time).
 pub fn load<T: DeserializeOwned>(path: &Path) -> Result<T> {
-    let f = crate::corpus::open_file(path)?;
-    let mut r = BufReader::with_capacity(1 << 20, f);
-    let mut magic = [0u8; 8];
-    r.read_exact(&mut magic).map_err(|e| Error::io(path, e))?;
-    if &magic != MAGIC {
+    let mut f = crate::corpus::open_file(path)?;
+    let mut bytes = Vec::new();
+    f.read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
+    let Some(body) = bytes.strip_prefix(MAGIC.as_slice()) else {
         return Err(Error::input(
             Location::file(path),
             "not a corplex model file",
         ));
-    }
-    bincode::deserialize_from(r)
+    };
+    bincode::deserialize(body)
         .map_err(|e| Error::input(Location::file(path), format!("corrupt model: {e}")))
 }
 

@@ -49,8 +49,29 @@ struct State {
     b: usize,
     heads: Vec<usize>,
     labels: Vec<u16>,
-    lefts: Vec<Vec<usize>>,
-    rights: Vec<Vec<usize>>,
+    /// Left dependents of each word, the latest (leftmost) first.
+    lefts: Vec<Kids>,
+    /// Right dependents of each word, the latest (rightmost) first.
+    rights: Vec<Kids>,
+}
+
+/// The two most recent dependents on one side of a word, and how many it
+/// has (the features read no more than that).
+#[derive(Debug, Clone, Copy)]
+struct Kids {
+    last: [usize; 2],
+    len: usize,
+}
+
+impl Kids {
+    const NONE: Kids = Kids {
+        last: [NONE; 2],
+        len: 0,
+    };
+    fn push(&mut self, d: usize) {
+        self.last = [d, self.last[0]];
+        self.len += 1;
+    }
 }
 
 #[inline]
@@ -70,8 +91,8 @@ impl State {
             b: 0,
             heads: vec![NONE; n + 1],
             labels: vec![0; n + 1],
-            lefts: vec![Vec::new(); n + 1],
-            rights: vec![Vec::new(); n + 1],
+            lefts: vec![Kids::NONE; n + 1],
+            rights: vec![Kids::NONE; n + 1],
         }
     }
     fn done(&self) -> bool {
@@ -90,10 +111,10 @@ impl State {
         // left dependents arrive right to left, right dependents left to
         // right: `lefts` is kept in decreasing order, `rights` increasing
         if d < h {
-            debug_assert!(self.lefts[h].last().is_none_or(|&x| x > d));
+            debug_assert!(self.lefts[h].len == 0 || self.lefts[h].last[0] > d);
             self.lefts[h].push(d);
         } else {
-            debug_assert!(self.rights[h].last().is_none_or(|&x| x < d));
+            debug_assert!(self.rights[h].len == 0 || self.rights[h].last[0] < d);
             self.rights[h].push(d);
         }
     }
@@ -203,7 +224,7 @@ impl Ctx {
                 .collect()
         });
         Ctx {
-            words: words.iter().map(|w| hash_str(&norm_word(w))).collect(),
+            words: words.iter().map(|w| hash_norm_word(w)).collect(),
             tags: tags.iter().map(|t| hash_str(t)).collect(),
             cls,
         }
@@ -249,20 +270,14 @@ fn features(st: &State, cx: &Ctx, out: &mut Vec<u64>) {
     let b0 = if st.b <= n { st.b } else { NONE };
     let b1 = if st.b < n { st.b + 1 } else { NONE };
     let b2 = if st.b + 1 < n { st.b + 2 } else { NONE };
+    // the k-th latest dependent: leftmost (lefts) or rightmost (rights)
     let child = |h: usize, leftside: bool, k: usize| -> usize {
         if h == NONE {
-            return NONE;
-        }
-        let v = if leftside {
-            &st.lefts[h]
-        } else {
-            &st.rights[h]
-        };
-        // the k-th leftmost (lefts, decreasing) or rightmost (rights, increasing)
-        if v.len() > k {
-            v[v.len() - 1 - k]
-        } else {
             NONE
+        } else if leftside {
+            st.lefts[h].last[k]
+        } else {
+            st.rights[h].last[k]
         }
     };
     let s0l = child(s0, true, 0);
@@ -289,14 +304,14 @@ fn features(st: &State, cx: &Ctx, out: &mut Vec<u64>) {
         if h == NONE {
             0
         } else {
-            st.lefts[h].len().min(3) as u64
+            st.lefts[h].len.min(3) as u64
         }
     };
     let vr = |h: usize| -> u64 {
         if h == NONE {
             0
         } else {
-            st.rights[h].len().min(3) as u64
+            st.rights[h].len.min(3) as u64
         }
     };
     let (ws0, ts0, wb0, tb0) = (w(s0), t(s0), w(b0), t(b0));
@@ -470,6 +485,19 @@ pub struct EpochScore {
     pub dev_uas: f64,
     /// Dev LAS (punctuation included).
     pub dev_las: f64,
+}
+
+/// `hash_str(&norm_word(w))`, without building the string for short
+/// ASCII words.
+fn hash_norm_word(w: &str) -> u64 {
+    let b = w.as_bytes();
+    if b.len() > 32 || !b.is_ascii() || b.first().is_some_and(u8::is_ascii_digit) {
+        return hash_str(&norm_word(w));
+    }
+    let mut buf = [0u8; 32];
+    buf[..b.len()].copy_from_slice(b);
+    buf[..b.len()].make_ascii_lowercase();
+    hash_str(std::str::from_utf8(&buf[..b.len()]).expect("ASCII"))
 }
 
 /// A training or parsing input: normalized words and tags.
@@ -680,6 +708,16 @@ mod tests {
     }
     fn right(l: usize) -> usize {
         2 + 2 * l
+    }
+
+    #[test]
+    fn word_hashes_are_those_of_the_normal_form() {
+        let long = "Supercalifragilisticexpialidocious-ly";
+        for w in [
+            "The", "ROBOT", "pick-up", "3rd", "Café", "naïve", "", long, "x",
+        ] {
+            assert_eq!(hash_norm_word(w), hash_str(&norm_word(w)), "{w}");
+        }
     }
 
     #[test]

@@ -182,47 +182,98 @@ struct Slot {
     len: u32,
 }
 
-/// Linear-probing hash table of slots, at most half full.
+/// Slots per bucket: four 16-byte slots, one 64-byte cache line.
+const BUCKET: usize = 4;
+
+/// Hash table of slots, at most a quarter full, probed a bucket (one
+/// cache line) at a time: a key lives in the first bucket from its home
+/// that had a free slot when it was inserted, and a bucket fills in slot
+/// order. So a lookup compares the four keys of its home bucket at once,
+/// without branching on the outcome, and only a key absent from a full
+/// home bucket (well under 1 % of the buckets at this load) goes on to the
+/// next bucket.
+///
+/// Measured with `analyze` of LIMA (whole process, median of 7 runs
+/// alternating with the old table), against linear probing one slot at a
+/// time at half load: the buckets alone were 4 % faster, a quarter load
+/// alone 6 %, both 8 %. Linear probing at 0.6 load (a 16 MB parser table
+/// instead of 32 MB) was 25 % slower: the probe steps, branches the CPU
+/// cannot predict, cost more than the cache the smaller table saves.
+/// 8-byte slots (a 32-bit key tag, eight to a bucket, a 16 MB table) were
+/// slower than the old table.
 #[derive(Debug, Clone, Default)]
 struct Table {
+    /// Number of slots − 1 (a power of two, at least 16).
     mask: usize,
     slots: HugeBuf<Slot>,
 }
 
 impl Table {
     fn with_keys(n: usize) -> Table {
-        let cap = (n * 2).next_power_of_two().max(16);
+        let cap = (n * 4).next_power_of_two().max(16);
         Table {
             mask: cap - 1,
             slots: HugeBuf::filled(cap, Slot::default()),
         }
     }
 
+    /// The first slot of `k`'s home bucket.
+    #[inline(always)]
+    fn home(&self, k: u64) -> usize {
+        (k as usize).wrapping_mul(BUCKET) & self.mask
+    }
+
     fn insert(&mut self, s: Slot) {
-        let mut i = (s.key as usize) & self.mask;
-        while self.slots[i].key != 0 && self.slots[i].key != s.key {
-            i = (i + 1) & self.mask;
+        let mut b = self.home(s.key);
+        loop {
+            for i in b..b + BUCKET {
+                if self.slots[i].key == 0 || self.slots[i].key == s.key {
+                    self.slots[i] = s;
+                    return;
+                }
+            }
+            b = (b + BUCKET) & self.mask;
         }
-        self.slots[i] = s;
     }
 
     #[inline(always)]
     fn prefetch(&self, k: u64) {
-        prefetch(&self.slots[(k as usize) & self.mask]);
+        prefetch(&self.slots[self.home(k)]);
     }
 
-    #[inline]
-    fn find(&self, k: u64) -> Option<Slot> {
-        let mut i = (k as usize) & self.mask;
+    /// The slot of `k`, or an empty slot (`len` 0) when it has none.
+    #[inline(always)]
+    fn find(&self, k: u64) -> Slot {
+        let b = self.home(k);
+        let bucket: &[Slot; BUCKET] = self.slots[b..b + BUCKET].try_into().expect("one bucket");
+        let hits = bucket
+            .iter()
+            .enumerate()
+            .fold(0u32, |m, (i, s)| m | (((s.key == k) as u32) << i));
+        if hits == 0 && bucket[BUCKET - 1].key != 0 {
+            return self.find_beyond(k, b);
+        }
+        let s = bucket[(hits.trailing_zeros() as usize) & (BUCKET - 1)];
+        Slot {
+            len: if hits != 0 { s.len } else { 0 },
+            ..s
+        }
+    }
+
+    /// [`Table::find`] past a full home bucket starting at `b`.
+    #[cold]
+    #[inline(never)]
+    fn find_beyond(&self, k: u64, mut b: usize) -> Slot {
         loop {
-            let s = self.slots[i];
-            if s.key == k {
-                return Some(s);
+            b = (b + BUCKET) & self.mask;
+            for s in &self.slots[b..b + BUCKET] {
+                if s.key == k {
+                    return *s;
+                }
+                if s.key == 0 {
+                    return Slot::default();
+                }
             }
-            if s.key == 0 {
-                return None;
-            }
-            i = (i + 1) & self.mask;
         }
     }
 
@@ -271,7 +322,11 @@ impl From<ModelData> for Model {
         let mut table = Table::with_keys(d.keys.len());
         let mut q_dense = Vec::new();
         let mut dense_src = Vec::new();
-        for (k, &(s, n)) in d.keys.iter().zip(&d.rows) {
+        for (i, (k, &(s, n))) in d.keys.iter().zip(&d.rows).enumerate() {
+            // the inserts land at random: start fetching a later one's bucket
+            if let Some(&ahead) = d.keys.get(i + 16) {
+                table.prefetch(slot_key(ahead));
+            }
             let key = slot_key(*k);
             if is_dense(&(s, n)) {
                 let off = q_dense.len();
@@ -414,19 +469,25 @@ impl Model {
         let mut nd = 0;
         let mut sparse = [(0u32, 0u32); MAX_FEATS];
         let mut ns = 0;
+        // without branches on the outcome: a miss is a sparse row of no
+        // entries, which is not kept
         for &f in feats {
-            if let Some(r) = self.table.find(slot_key(f)) {
-                if r.len & DENSE != 0 {
-                    for off in (0..stride).step_by(32) {
-                        prefetch_l2(&self.q_dense[r.start as usize + off]);
-                    }
-                    dense[nd] = r.start;
-                    nd += 1;
-                } else {
-                    prefetch(&self.q_entries[r.start as usize]);
-                    sparse[ns] = (r.start, r.len);
-                    ns += 1;
-                }
+            let r = self.table.find(slot_key(f));
+            let is_dense = r.len & DENSE != 0;
+            dense[nd] = r.start;
+            sparse[ns] = (r.start, r.len);
+            nd += is_dense as usize;
+            ns += (!is_dense && r.len != 0) as usize;
+            let row = if is_dense {
+                self.q_dense.as_ptr().wrapping_add(r.start as usize) as *const u8
+            } else {
+                self.q_entries.as_ptr().wrapping_add(r.start as usize) as *const u8
+            };
+            prefetch(row);
+        }
+        for &s in &dense[..nd] {
+            for off in (32..stride).step_by(32) {
+                prefetch_l2(&self.q_dense[s as usize + off]);
             }
         }
         // dense rows, 16 classes at a time: the partial sums stay in
@@ -546,6 +607,35 @@ mod tests {
                 let err = (*a as f64 * m.unit() as f64 - w).abs();
                 assert!(err <= f.len() as f64 * m.unit() as f64 * 0.51, "{a} vs {w}");
             }
+        }
+    }
+
+    #[test]
+    fn the_table_finds_every_key_past_full_buckets_and_no_other() {
+        // 600 keys in a 4,096-slot table: 200 of them share one home
+        // bucket (so it and the 49 buckets after it overflow), the rest
+        // spread
+        let mut keys: Vec<u64> = (0..200u64).map(|i| (i + 1) << 32 | 5).collect();
+        keys.extend((0..400u64).map(|i| mix(i + 1000)));
+        let mut t = Table::with_keys(keys.len());
+        assert_eq!(t.mask + 1, 4096);
+        for (i, &k) in keys.iter().enumerate() {
+            t.insert(Slot {
+                key: k,
+                start: i as u32,
+                len: 1,
+            });
+        }
+        for (i, &k) in keys.iter().enumerate() {
+            let s = t.find(k);
+            assert_eq!((s.key, s.start, s.len), (k, i as u32, 1), "key {k:#x}");
+        }
+        // absent keys with the crowded home, and elsewhere
+        for k in (500..700u64)
+            .map(|i| i << 32 | 5)
+            .chain((0..1000).map(|i| mix(i + 9000)))
+        {
+            assert_eq!(t.find(k).len, 0, "absent key {k:#x} found");
         }
     }
 

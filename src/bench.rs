@@ -365,7 +365,15 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             ratio: None,
         };
         if let (Some(py), Peer::Spacy) = (&args.python, args.peer) {
-            let secs = spacy_peer(py, &args.peers, &spec.name, s)?;
+            // the best of as many runs as corplex had (spaCy's own speed
+            // moves between runs more than corplex's does)
+            let mut secs = spacy_peer(py, &args.peers, &spec.name, s)?;
+            for _ in 1..args.repeat.max(1) {
+                let again = spacy_peer(py, &args.peers, &spec.name, s)?;
+                if again.1 > secs.1 {
+                    secs = again;
+                }
+            }
             row.textstat_s = Some(secs.0);
             row.textstat_words_per_s = Some(secs.1);
             row.ratio = Some(row.corplex_words_per_s / secs.1);

@@ -437,9 +437,11 @@ impl Model {
     /// one unit is [`Model::unit`]).
     #[inline]
     pub fn scores_fixed(&self, feats: &[u64], acc: &mut Vec<i32>) {
-        acc.clear();
+        // no clearing: `sum` writes every lane before adding to any
         acc.resize(self.stride.max(self.n_classes), 0);
-        if self.len > 0 {
+        if self.len == 0 {
+            acc.fill(0);
+        } else {
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU has AVX2 (checked just above).
@@ -491,7 +493,8 @@ impl Model {
             }
         }
         // dense rows, 16 classes at a time: the partial sums stay in
-        // registers while every row is added
+        // registers while every row is added, and then set every lane of
+        // `acc` (so it needs no clearing)
         for b in (0..stride).step_by(LANES) {
             let mut a = [0i32; LANES];
             for &s in &dense[..nd] {
@@ -501,9 +504,7 @@ impl Model {
                     *x += y as i32;
                 }
             }
-            for (x, y) in acc[b..b + LANES].iter_mut().zip(a) {
-                *x += y;
-            }
+            acc[b..b + LANES].copy_from_slice(&a);
         }
         for &(s, n) in &sparse[..ns] {
             for &(c, w) in &self.q_entries[s as usize..(s + n) as usize] {

@@ -103,10 +103,15 @@ fn edge(name: &str) -> Tok {
     }
 }
 
+/// The sentence-edge tokens `-START-` and `-END-`.
+fn edges() -> &'static (Tok, Tok) {
+    static EDGES: std::sync::OnceLock<(Tok, Tok)> = std::sync::OnceLock::new();
+    EDGES.get_or_init(|| (edge("-START-"), edge("-END-")))
+}
+
 fn features(toks: &[Tok], i: usize, p1: u64, p2: u64, with_clusters: bool, out: &mut Vec<u64>) {
     out.clear();
-    let start = edge("-START-");
-    let end = edge("-END-");
+    let &(start, end) = edges();
     let get = |j: isize| -> Tok {
         if j < 0 {
             start

@@ -613,10 +613,12 @@ mod tests {
 
     #[test]
     fn the_table_finds_every_key_past_full_buckets_and_no_other() {
-        // 600 keys in a 4,096-slot table: 200 of them share one home
-        // bucket (so it and the 49 buckets after it overflow), the rest
+        // 620 keys in a 4,096-slot table (1,024 buckets): 200 of them share
+        // one home bucket (so it and the 49 buckets after it overflow), 20
+        // share the last one (and wrap around to the first), the rest
         // spread
         let mut keys: Vec<u64> = (0..200u64).map(|i| (i + 1) << 32 | 5).collect();
+        keys.extend((0..20u64).map(|i| (i + 1) << 32 | 1023));
         keys.extend((0..400u64).map(|i| mix(i + 1000)));
         let mut t = Table::with_keys(keys.len());
         assert_eq!(t.mask + 1, 4096);
@@ -631,11 +633,9 @@ mod tests {
             let s = t.find(k);
             assert_eq!((s.key, s.start, s.len), (k, i as u32, 1), "key {k:#x}");
         }
-        // absent keys with the crowded home, and elsewhere
-        for k in (500..700u64)
-            .map(|i| i << 32 | 5)
-            .chain((0..1000).map(|i| mix(i + 9000)))
-        {
+        // absent keys with the crowded homes, and elsewhere
+        let crowded = (500..700u64).flat_map(|i| [i << 32 | 5, i << 32 | 1023]);
+        for k in crowded.chain((0..1000).map(|i| mix(i + 9000))) {
             assert_eq!(t.find(k).len, 0, "absent key {k:#x} found");
         }
     }

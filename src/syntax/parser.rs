@@ -109,7 +109,7 @@ impl State {
         self.heads[d] = h;
         self.labels[d] = l;
         // left dependents arrive right to left, right dependents left to
-        // right: `lefts` is kept in decreasing order, `rights` increasing
+        // right: the latest on each side is the outermost so far
         if d < h {
             debug_assert!(self.lefts[h].len == 0 || self.lefts[h].last[0] > d);
             self.lefts[h].push(d);

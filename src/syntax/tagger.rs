@@ -236,7 +236,8 @@ impl Tagger {
     pub fn tag(&self, words: &[&str]) -> Vec<u16> {
         let toks = prepare(words, &self.clusters);
         let with_clusters = !self.clusters.map.is_empty();
-        let start = hash_str("-START-");
+        // the previous tags before the first word: the start token's hash
+        let start = edges().0.raw;
         let mut out: Vec<u16> = Vec::with_capacity(words.len());
         let mut feats = Vec::with_capacity(32);
         let mut scores = Vec::with_capacity(self.classes.len());
@@ -370,7 +371,8 @@ impl Tagger {
             }
         }
         let class_hash: Vec<u64> = classes.iter().map(|(x, _)| hash_str(x)).collect();
-        let start = hash_str("-START-");
+        // the previous tags before the first word: the start token's hash
+        let start = edges().0.raw;
         let mut trainer = Trainer::new(classes.len());
         let with_clusters = !clusters.map.is_empty();
         let mut order: Vec<usize> = (0..train.len()).collect();

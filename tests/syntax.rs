@@ -260,6 +260,44 @@ fn clusters_are_induced_deterministically_and_feed_a_tagger() {
 }
 
 #[test]
+fn ambiguity_classes_come_from_the_tags_of_conllu_files() {
+    let sh = shared();
+    let dev = sh.join("nlp/ud_english_ewt/en_ewt-ud-dev.conllu");
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("sets.tsv");
+    let run = |share: &str| {
+        corplex(&[
+            "syntax",
+            "clusters",
+            "--from-tags",
+            share,
+            "--conllu",
+            dev.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let r = run("0.1");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let c = corplex::syntax::clusters::Clusters::read_tsv(&out).unwrap();
+    // every word seen 3 times or more; "the" is always DET, "that" is not
+    assert!(c.map.len() > 1000, "{}", c.map.len());
+    let (the, that) = (c.get("the").unwrap(), c.get("that").unwrap());
+    assert_ne!(the.0, that.0);
+    assert!(
+        c.coarse >= 10 && c.fine >= c.coarse,
+        "{} {}",
+        c.coarse,
+        c.fine
+    );
+    // a share outside (0, 1] and corpus specs are refused (exit 2)
+    for bad in [run("0"), run("1.5")] {
+        assert_eq!(bad.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&bad.stderr).contains("--from-tags"));
+    }
+}
+
+#[test]
 fn entropy_alone_tags_as_the_full_analysis_does() {
     // `--metrics entropy` tags without parsing; the tags, and so the
     // entropies, must be those of a run that also parses

@@ -46,6 +46,12 @@ pub struct ClustersArgs {
     /// Most passes of the exchange algorithm per clustering.
     #[arg(long, default_value_t = 15)]
     pub iterations: usize,
+    /// Ambiguity classes instead of induced ones: each word's coarse class
+    /// is the set of UPOS tags the --conllu files give it, its fine class
+    /// the set of XPOS tags, a tag kept when it has at least SHARE of the
+    /// word's occurrences (--coarse, --fine and --iterations are unused)
+    #[arg(long, value_name = "SHARE")]
+    pub from_tags: Option<f64>,
 }
 
 impl From<&ClustersArgs> for ClustersConfig {
@@ -58,6 +64,7 @@ impl From<&ClustersArgs> for ClustersConfig {
             fine: a.fine,
             min_count: a.min_count,
             iterations: a.iterations,
+            from_tags: a.from_tags,
         }
     }
 }

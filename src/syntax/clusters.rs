@@ -20,6 +20,7 @@
 //! no class. Visiting order, initial classes and ties are fixed, so the
 //! same text gives the same classes.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, Write};
 use std::path::Path;
 
@@ -27,6 +28,8 @@ use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Location, Result};
+use crate::syntax::conllu::Sentence;
+use crate::syntax::tagger::norm;
 
 /// Word → (coarse class, fine class).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -192,6 +195,70 @@ fn exchange(c: &Corpus, n_words: usize, k: usize, iterations: usize) -> Vec<u16>
     class
 }
 
+/// Ambiguity classes (Ratnaparkhi 1996; Toutanova et al. 2003) from
+/// tagged sentences: a word's coarse class is the set of UPOS tags it was
+/// seen with, its fine class the set of XPOS tags (words without an XPOS,
+/// `_`, count for UPOS only), each tag kept when it has at least
+/// `min_share` of the word's occurrences. Words are keyed by the tagger's
+/// normal form; words seen fewer than `min_count` times get no class.
+/// Class ids number the distinct sets in sorted order (a set is its
+/// sorted tags joined by `|`), so the same files give the same classes.
+pub fn from_tags(sentences: &[Sentence], min_count: u32, min_share: f64) -> Result<Clusters> {
+    type Counts<'a> = BTreeMap<&'a str, u32>;
+    let mut seen: BTreeMap<String, (Counts, Counts)> = BTreeMap::new();
+    for s in sentences {
+        for w in &s.words {
+            let e = seen.entry(norm(&w.form)).or_default();
+            *e.0.entry(w.upos.as_str()).or_default() += 1;
+            if w.xpos != "_" {
+                *e.1.entry(w.xpos.as_str()).or_default() += 1;
+            }
+        }
+    }
+    let set = |c: &Counts| -> String {
+        let total: u32 = c.values().sum();
+        let kept: Vec<&str> = c
+            .iter()
+            .filter(|&(_, &n)| n as f64 / total as f64 >= min_share)
+            .map(|(t, _)| *t)
+            .collect();
+        kept.join("|")
+    };
+    let rows: Vec<(String, String, String)> = seen
+        .into_iter()
+        .filter(|(w, (u, _))| !w.is_empty() && u.values().sum::<u32>() >= min_count.max(1))
+        .map(|(w, (u, x))| {
+            let (su, sx) = (set(&u), set(&x));
+            (w, su, sx)
+        })
+        .collect();
+    if rows.is_empty() {
+        return Err(Error::Usage(format!(
+            "no word seen at least {min_count} times: no ambiguity classes"
+        )));
+    }
+    fn ids(sets: BTreeSet<&String>) -> BTreeMap<&String, u16> {
+        sets.into_iter()
+            .enumerate()
+            .map(|(i, s)| (s, i as u16))
+            .collect()
+    }
+    let coarse = ids(rows.iter().map(|r| &r.1).collect());
+    let fine = ids(rows.iter().map(|r| &r.2).collect());
+    if coarse.len().max(fine.len()) > u16::MAX as usize {
+        return Err(Error::Usage("more than 65535 tag sets".into()));
+    }
+    let map = rows
+        .iter()
+        .map(|(w, u, x)| (w.clone(), (coarse[u], fine[x])))
+        .collect();
+    Ok(Clusters {
+        map,
+        coarse: coarse.len(),
+        fine: fine.len(),
+    })
+}
+
 /// Induce coarse and fine classes from sentences of normalised words.
 pub fn induce(sentences: &[Vec<String>], opts: &Options) -> Result<Clusters> {
     if opts.coarse < 2 || opts.fine < 2 || opts.fine > u16::MAX as usize {
@@ -296,6 +363,40 @@ impl Clusters {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ambiguity_classes_are_the_tag_sets_above_the_share() {
+        let text = "1\tThe\tthe\tDET\tDT\t_\t2\tdet\t_\t_\n\
+                    2\trun\trun\tNOUN\tNN\t_\t0\troot\t_\t_\n\n\
+                    1\tI\tI\tPRON\tPRP\t_\t2\tnsubj\t_\t_\n\
+                    2\trun\trun\tVERB\tVBP\t_\t0\troot\t_\t_\n\n\
+                    1\tthe\tthe\tDET\t_\t_\t2\tdet\t_\t_\n\
+                    2\tRun\trun\tVERB\tVB\t_\t0\troot\t_\t_\n\n\
+                    1\tGo\tgo\tVERB\tVB\t_\t0\troot\t_\t_\n\n\
+                    1\tgo\tgo\tVERB\tVB\t_\t0\troot\t_\t_\n\n\
+                    1\tthe\tthe\tDET\tDT\t_\t2\tdet\t_\t_\n\
+                    2\trun\trun\tVERB\tVB\t_\t0\troot\t_\t_\n\n";
+        let sents = crate::syntax::conllu::read(text.as_bytes(), Path::new("t")).unwrap();
+        // "run" 4 times: NOUN 1, VERB 3; NN 1, VBP 1, VB 2. "the" 3 times:
+        // DET; DT 2 (one `_` counts for UPOS only). "go" twice: VERB, VB.
+        // "i" once: below the count.
+        let c = from_tags(&sents, 2, 0.25).unwrap();
+        assert_eq!(c.map.len(), 3);
+        // ids number the sets in sorted order: DET < NOUN|VERB < VERB and
+        // DT < NN|VB|VBP < VB
+        assert_eq!((c.coarse, c.fine), (3, 3));
+        assert_eq!(c.get("the"), Some((0, 0)));
+        assert_eq!(c.get("run"), Some((1, 1)));
+        assert_eq!(c.get("go"), Some((2, 2)));
+        assert_eq!(c.get("i"), None);
+        // at a share of 0.3, NOUN, NN and VBP (1 in 4 each) drop out of
+        // "run", which then has the classes of "go"
+        let c = from_tags(&sents, 2, 0.3).unwrap();
+        assert_eq!((c.coarse, c.fine), (2, 2));
+        assert_eq!(c.get("run"), Some((1, 1)));
+        assert_eq!(c.get("run"), c.get("go"));
+        assert!(from_tags(&sents, 5, 0.1).is_err(), "no word seen 5 times");
+    }
 
     #[test]
     fn words_in_the_same_contexts_share_a_class() {

@@ -35,6 +35,10 @@ pub struct ClustersConfig {
     pub min_count: u32,
     /// Most passes of the exchange algorithm per clustering.
     pub iterations: usize,
+    /// Ambiguity classes from the tags of the `conllu` files instead
+    /// ([`clusters::from_tags`]), a tag kept at this share of a word's
+    /// occurrences.
+    pub from_tags: Option<f64>,
 }
 
 /// Which model to train.
@@ -637,6 +641,33 @@ pub fn eval(a: &EvalConfig) -> Result<EvalScores> {
 pub fn induce_clusters(args: &ClustersConfig) -> Result<()> {
     use crate::syntax::tagger::norm;
     let t0 = Instant::now();
+    if let Some(share) = args.from_tags {
+        if !args.specs.is_empty() || args.conllu.is_empty() {
+            return Err(Error::Usage(
+                "--from-tags reads tags: give --conllu files and no corpus specs".into(),
+            ));
+        }
+        if !(share > 0.0 && share <= 1.0) {
+            return Err(Error::Usage(format!(
+                "--from-tags {share}: a share above 0 and at most 1"
+            )));
+        }
+        let mut sents = Vec::new();
+        for p in &args.conllu {
+            sents.extend(conllu::read_file(p)?);
+        }
+        let c = clusters::from_tags(&sents, args.min_count, share)?;
+        c.write_tsv(&args.out)?;
+        eprintln!(
+            "corplex: wrote {} words ({} UPOS sets, {} XPOS sets) to {} in {:.1}s",
+            c.map.len(),
+            c.coarse,
+            c.fine,
+            args.out.display(),
+            t0.elapsed().as_secs_f64()
+        );
+        return Ok(());
+    }
     let mut sents: Vec<Vec<String>> = Vec::new();
     for p in &args.conllu {
         for s in conllu::read_file(p)? {

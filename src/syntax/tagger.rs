@@ -31,6 +31,29 @@ pub struct Tagger {
     model: Model,
     /// Word classes of the cluster features (empty: none).
     clusters: Clusters,
+    /// `tagdict` and `clusters` keyed by hash, built on first use.
+    #[serde(skip)]
+    lookup: std::sync::OnceLock<Lookup>,
+}
+
+/// The tag dictionary and the word classes keyed by the hashes the
+/// features use (the form's and the normal form's), so that tagging looks
+/// a word up without hashing or comparing its string again. Two words
+/// with one 64-bit hash would share an entry, as they would share every
+/// feature.
+#[derive(Debug, Clone, Default)]
+struct Lookup {
+    tagdict: FxHashMap<u64, u16>,
+    classes: FxHashMap<u64, (u16, u16)>,
+}
+
+/// Word classes by the hash of the normal form.
+fn class_map(clusters: &Clusters) -> FxHashMap<u64, (u16, u16)> {
+    clusters
+        .map
+        .iter()
+        .map(|(w, &c)| (hash_str(w), c))
+        .collect()
 }
 
 /// Per-token hashed strings the features use.
@@ -175,24 +198,24 @@ fn features(toks: &[Tok], i: usize, p1: u64, p2: u64, with_clusters: bool, out: 
 /// Class hash of a word without a class (and of every word without clusters).
 const NO_CLASS: [u64; 2] = [0x6e6f_636c_6173_7301, 0x6e6f_636c_6173_7302];
 
-fn prepare(words: &[&str], clusters: &Clusters) -> Vec<Tok> {
-    let with_clusters = !clusters.map.is_empty();
+fn prepare(words: &[&str], classes: &FxHashMap<u64, (u16, u16)>) -> Vec<Tok> {
     words
         .iter()
         .map(|w| {
             let n = norm(w);
+            let norm = hash_str(&n);
             // No lookup on the hot path of a tagger trained without clusters.
-            let class = if with_clusters {
-                clusters.get(&n)
-            } else {
+            let class = if classes.is_empty() {
                 None
+            } else {
+                classes.get(&norm)
             };
-            let cl = class.map_or(NO_CLASS, |(a, b)| {
+            let cl = class.map_or(NO_CLASS, |&(a, b)| {
                 [mix(a as u64 + 0x51), mix((b as u64) << 20 ^ 0x5e)]
             });
             Tok {
                 raw: hash_str(w),
-                norm: hash_str(&n),
+                norm,
                 shape: hash_str(&shape(w)),
                 suf: [1, 2, 3, 4].map(|k| hash_str(suffix(&n, k))),
                 pre: [1, 2, 3].map(|k| hash_str(prefix(&n, k))),
@@ -234,7 +257,15 @@ impl Tagger {
 
     /// Tag a sentence: class indices.
     pub fn tag(&self, words: &[&str]) -> Vec<u16> {
-        let toks = prepare(words, &self.clusters);
+        let lookup = self.lookup.get_or_init(|| Lookup {
+            tagdict: self
+                .tagdict
+                .iter()
+                .map(|(w, &c)| (hash_str(w), c))
+                .collect(),
+            classes: class_map(&self.clusters),
+        });
+        let toks = prepare(words, &lookup.classes);
         let with_clusters = !self.clusters.map.is_empty();
         // the previous tags before the first word: the start token's hash
         let start = edges().0.raw;
@@ -242,7 +273,7 @@ impl Tagger {
         let mut feats = Vec::with_capacity(32);
         let mut scores = Vec::with_capacity(self.classes.len());
         for i in 0..toks.len() {
-            if let Some(&c) = self.tagdict.get(words[i]) {
+            if let Some(&c) = lookup.tagdict.get(&toks[i].raw) {
                 out.push(c);
                 continue;
             }
@@ -375,6 +406,7 @@ impl Tagger {
         let start = edges().0.raw;
         let mut trainer = Trainer::new(classes.len());
         let with_clusters = !clusters.map.is_empty();
+        let classes_by_hash = class_map(clusters);
         let mut order: Vec<usize> = (0..train.len()).collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut feats = Vec::with_capacity(32);
@@ -388,7 +420,7 @@ impl Tagger {
             for &si in &order {
                 let s = &train[si];
                 let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
-                let toks = prepare(&words, clusters);
+                let toks = prepare(&words, &classes_by_hash);
                 let mut prev: Vec<u16> = Vec::with_capacity(words.len());
                 for (i, w) in s.words.iter().enumerate() {
                     let known = class_of.get(&(w.xpos.clone(), w.upos.clone())).copied();
@@ -427,6 +459,7 @@ impl Tagger {
                 class_hash: class_hash.clone(),
                 model: trainer.finish(prune),
                 clusters: clusters.clone(),
+                lookup: Default::default(),
             };
             let (du, dx) = tagger.evaluate(dev);
             let score = EpochScore {

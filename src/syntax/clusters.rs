@@ -1,4 +1,5 @@
-//! Word classes induced from raw text, for the tagger's cluster features.
+//! Word classes for the tagger's cluster features: induced from raw text
+//! (below), or the ambiguity classes of tagged text ([`from_tags`]).
 //!
 //! The predictive exchange algorithm (Uszkoreit & Brants 2008, after Kneser
 //! & Ney 1993 and Martin, Liermann & Ney 1998): every word type gets a
@@ -28,8 +29,6 @@ use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Location, Result};
-use crate::syntax::conllu::Sentence;
-use crate::syntax::tagger::norm;
 
 /// Word → (coarse class, fine class).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -196,23 +195,25 @@ fn exchange(c: &Corpus, n_words: usize, k: usize, iterations: usize) -> Vec<u16>
 }
 
 /// Ambiguity classes (Ratnaparkhi 1996; Toutanova et al. 2003) from
-/// tagged sentences: a word's coarse class is the set of UPOS tags it was
-/// seen with, its fine class the set of XPOS tags (words without an XPOS,
-/// `_`, count for UPOS only), each tag kept when it has at least
-/// `min_share` of the word's occurrences. Words are keyed by the tagger's
-/// normal form; words seen fewer than `min_count` times get no class.
-/// Class ids number the distinct sets in sorted order (a set is its
-/// sorted tags joined by `|`), so the same files give the same classes.
-pub fn from_tags(sentences: &[Sentence], min_count: u32, min_share: f64) -> Result<Clusters> {
+/// tagged words, each `(normalised form, UPOS, XPOS)`: a word's coarse
+/// class is the set of UPOS tags it was seen with, its fine class the set
+/// of XPOS tags (an XPOS of `_` counts for UPOS only), each tag kept when
+/// it has at least `min_share` of the word's occurrences. Words seen
+/// fewer than `min_count` times get no class. Class ids number the
+/// distinct sets in sorted order (a set is its sorted tags joined by
+/// `|`), so the same words give the same classes.
+pub fn from_tags<'a>(
+    words: impl IntoIterator<Item = (String, &'a str, &'a str)>,
+    min_count: u32,
+    min_share: f64,
+) -> Result<Clusters> {
     type Counts<'a> = BTreeMap<&'a str, u32>;
     let mut seen: BTreeMap<String, (Counts, Counts)> = BTreeMap::new();
-    for s in sentences {
-        for w in &s.words {
-            let e = seen.entry(norm(&w.form)).or_default();
-            *e.0.entry(w.upos.as_str()).or_default() += 1;
-            if w.xpos != "_" {
-                *e.1.entry(w.xpos.as_str()).or_default() += 1;
-            }
+    for (w, upos, xpos) in words {
+        let e = seen.entry(w).or_default();
+        *e.0.entry(upos).or_default() += 1;
+        if xpos != "_" {
+            *e.1.entry(xpos).or_default() += 1;
         }
     }
     let set = |c: &Counts| -> String {
@@ -377,10 +378,16 @@ mod tests {
                     1\tthe\tthe\tDET\tDT\t_\t2\tdet\t_\t_\n\
                     2\trun\trun\tVERB\tVB\t_\t0\troot\t_\t_\n\n";
         let sents = crate::syntax::conllu::read(text.as_bytes(), Path::new("t")).unwrap();
+        let words = || {
+            sents
+                .iter()
+                .flat_map(|s| &s.words)
+                .map(|w| (w.form.to_lowercase(), w.upos.as_str(), w.xpos.as_str()))
+        };
         // "run" 4 times: NOUN 1, VERB 3; NN 1, VBP 1, VB 2. "the" 3 times:
         // DET; DT 2 (one `_` counts for UPOS only). "go" twice: VERB, VB.
         // "i" once: below the count.
-        let c = from_tags(&sents, 2, 0.25).unwrap();
+        let c = from_tags(words(), 2, 0.25).unwrap();
         assert_eq!(c.map.len(), 3);
         // ids number the sets in sorted order: DET < NOUN|VERB < VERB and
         // DT < NN|VB|VBP < VB
@@ -391,11 +398,11 @@ mod tests {
         assert_eq!(c.get("i"), None);
         // at a share of 0.3, NOUN, NN and VBP (1 in 4 each) drop out of
         // "run", which then has the classes of "go"
-        let c = from_tags(&sents, 2, 0.3).unwrap();
+        let c = from_tags(words(), 2, 0.3).unwrap();
         assert_eq!((c.coarse, c.fine), (2, 2));
         assert_eq!(c.get("run"), Some((1, 1)));
         assert_eq!(c.get("run"), c.get("go"));
-        assert!(from_tags(&sents, 5, 0.1).is_err(), "no word seen 5 times");
+        assert!(from_tags(words(), 5, 0.1).is_err(), "no word seen 5 times");
     }
 
     #[test]

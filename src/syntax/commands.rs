@@ -656,7 +656,11 @@ pub fn induce_clusters(args: &ClustersConfig) -> Result<()> {
         for p in &args.conllu {
             sents.extend(conllu::read_file(p)?);
         }
-        let c = clusters::from_tags(&sents, args.min_count, share)?;
+        let words = sents
+            .iter()
+            .flat_map(|s| &s.words)
+            .map(|w| (norm(&w.form), w.upos.as_str(), w.xpos.as_str()));
+        let c = clusters::from_tags(words, args.min_count, share)?;
         c.write_tsv(&args.out)?;
         eprintln!(
             "corplex: wrote {} words ({} UPOS sets, {} XPOS sets) to {} in {:.1}s",

@@ -238,17 +238,20 @@ pub fn from_tags<'a>(
             "no word seen at least {min_count} times: no ambiguity classes"
         )));
     }
-    fn ids(sets: BTreeSet<&String>) -> BTreeMap<&String, u16> {
-        sets.into_iter()
-            .enumerate()
-            .map(|(i, s)| (s, i as u16))
-            .collect()
-    }
-    let coarse = ids(rows.iter().map(|r| &r.1).collect());
-    let fine = ids(rows.iter().map(|r| &r.2).collect());
+    let (coarse, fine): (BTreeSet<&String>, BTreeSet<&String>) = (
+        rows.iter().map(|r| &r.1).collect(),
+        rows.iter().map(|r| &r.2).collect(),
+    );
     if coarse.len().max(fine.len()) > u16::MAX as usize {
         return Err(Error::Usage("more than 65535 tag sets".into()));
     }
+    let ids = |sets: BTreeSet<&String>| -> BTreeMap<String, u16> {
+        sets.into_iter()
+            .enumerate()
+            .map(|(i, s)| (s.clone(), i as u16))
+            .collect()
+    };
+    let (coarse, fine) = (ids(coarse), ids(fine));
     let map = rows
         .iter()
         .map(|(w, u, x)| (w.clone(), (coarse[u], fine[x])))

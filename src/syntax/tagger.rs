@@ -47,13 +47,17 @@ struct Lookup {
     classes: FxHashMap<u64, (u16, u16)>,
 }
 
-/// Word classes by the hash of the normal form.
-fn class_map(clusters: &Clusters) -> FxHashMap<u64, (u16, u16)> {
-    clusters
-        .map
-        .iter()
-        .map(|(w, &c)| (hash_str(w), c))
-        .collect()
+impl Lookup {
+    fn new(tagdict: &FxHashMap<String, u16>, clusters: &Clusters) -> Lookup {
+        Lookup {
+            tagdict: tagdict.iter().map(|(w, &c)| (hash_str(w), c)).collect(),
+            classes: clusters
+                .map
+                .iter()
+                .map(|(w, &c)| (hash_str(w), c))
+                .collect(),
+        }
+    }
 }
 
 /// Per-token hashed strings the features use.
@@ -257,14 +261,9 @@ impl Tagger {
 
     /// Tag a sentence: class indices.
     pub fn tag(&self, words: &[&str]) -> Vec<u16> {
-        let lookup = self.lookup.get_or_init(|| Lookup {
-            tagdict: self
-                .tagdict
-                .iter()
-                .map(|(w, &c)| (hash_str(w), c))
-                .collect(),
-            classes: class_map(&self.clusters),
-        });
+        let lookup = self
+            .lookup
+            .get_or_init(|| Lookup::new(&self.tagdict, &self.clusters));
         let toks = prepare(words, &lookup.classes);
         let with_clusters = !self.clusters.map.is_empty();
         // the previous tags before the first word: the start token's hash
@@ -406,7 +405,8 @@ impl Tagger {
         let start = edges().0.raw;
         let mut trainer = Trainer::new(classes.len());
         let with_clusters = !clusters.map.is_empty();
-        let classes_by_hash = class_map(clusters);
+        // training looks words up as tagging does
+        let lookup = Lookup::new(&tagdict, clusters);
         let mut order: Vec<usize> = (0..train.len()).collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut feats = Vec::with_capacity(32);
@@ -420,11 +420,11 @@ impl Tagger {
             for &si in &order {
                 let s = &train[si];
                 let words: Vec<&str> = s.words.iter().map(|w| w.form.as_str()).collect();
-                let toks = prepare(&words, &classes_by_hash);
+                let toks = prepare(&words, &lookup.classes);
                 let mut prev: Vec<u16> = Vec::with_capacity(words.len());
                 for (i, w) in s.words.iter().enumerate() {
                     let known = class_of.get(&(w.xpos.clone(), w.upos.clone())).copied();
-                    if let Some(&c) = tagdict.get(words[i]) {
+                    if let Some(&c) = lookup.tagdict.get(&toks[i].raw) {
                         prev.push(c);
                         continue;
                     }
@@ -459,7 +459,7 @@ impl Tagger {
                 class_hash: class_hash.clone(),
                 model: trainer.finish(prune),
                 clusters: clusters.clone(),
-                lookup: Default::default(),
+                lookup: lookup.clone().into(),
             };
             let (du, dx) = tagger.evaluate(dev);
             let score = EpochScore {

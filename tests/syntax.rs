@@ -131,7 +131,7 @@ fn language_table_depth_matches_spacy() {
 
 #[test]
 fn rt1_is_within_the_known_gap() {
-    // RT-1 commands with the uptrained models: depth −0.09 and every
+    // RT-1 commands with the uptrained models: depth −0.10 and every
     // entropy within 0.11 bits of spaCy's (before uptraining: depth +0.22,
     // VB +0.85 bits, the tagger tagging `into`/`near` as verbs). A
     // regression bound on the measured gap (README, syntax parity).

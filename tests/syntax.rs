@@ -19,11 +19,13 @@ fn eval_on_ewt_test_reports_every_key() {
         assert!(v[k].is_number(), "missing {k}");
     }
     assert_eq!(v["tokens"], 25094);
-    // regression floors of the committed models (targets are higher; see README)
-    assert!(v["upos"].as_f64().unwrap() >= 94.5, "{v}");
-    assert!(v["xpos"].as_f64().unwrap() >= 94.0, "{v}");
-    assert!(v["uas"].as_f64().unwrap() >= 83.5, "{v}");
-    assert!(v["las"].as_f64().unwrap() >= 80.0, "{v}");
+    // issue 18's fast targets, which the committed models meet (95.35 /
+    // 85.06 / 82.14; XPOS 94.68): scoring is exact integer arithmetic, so
+    // these hold on every machine
+    assert!(v["upos"].as_f64().unwrap() >= 95.0, "{v}");
+    assert!(v["xpos"].as_f64().unwrap() >= 94.5, "{v}");
+    assert!(v["uas"].as_f64().unwrap() >= 85.0, "{v}");
+    assert!(v["las"].as_f64().unwrap() >= 82.0, "{v}");
     // the parsed trees' depth stays near the gold trees' depth (ud style)
     let (g, p) = (
         v["depth_gold_ud"].as_f64().unwrap(),

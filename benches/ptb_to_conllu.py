@@ -2,20 +2,29 @@
 """The PTB sample's gold POS tags as CoNLL-U, so that `corplex syntax eval`
 scores a tagger's XPOS on another genre than EWT's (WSJ news, 1989).
 
-Leaves of every tree of `../shared/nlp/ptb_sample_nltk/combined/*.mrg`,
-empty elements (`-NONE-`) dropped and `-LRB-`-style brackets written as
-the characters, become one sentence each: FORM, the gold tag as XPOS, an
-approximate UPOS from a fixed PTB-to-UD map (not gold: score XPOS only),
-and placeholder heads (a chain; UAS and LAS mean nothing here). The sample
-is for non-commercial research use: the output is for evaluation, never
-for training. Usage:
+The trees of `../shared/nlp/ptb_sample_nltk/combined/*.mrg`, read by the
+peers' own reader (`reference.read_corpus`: `-NONE-` elements removed,
+as for every peer figure of `ptb_sample`), become one sentence each:
+FORM (`-LRB-`-style brackets written as the characters), the gold tag as
+XPOS, an approximate UPOS from a fixed PTB-to-UD map (not gold: score
+XPOS only), and placeholder heads (a chain; UAS and LAS mean nothing
+here). The sample is for non-commercial research use: the output is for
+evaluation, never for training. Usage, with the peers' venv (nltk):
 
-    python3 benches/ptb_to_conllu.py ../shared/nlp/ptb_sample_nltk/combined /tmp/ptb.conllu
+    PY=/work/venv-peers/bin/python
+    $PY benches/ptb_to_conllu.py ../shared/nlp/ptb_sample_nltk/combined /tmp/ptb.conllu
     corplex syntax eval --conllu /tmp/ptb.conllu [--command-form] [--syntax accurate]
 """
-import glob
-import re
+import os
 import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from peer_items import reference_module  # noqa: E402
+
+# the peers folder: $CORPLEX_SHARED/peers, else ../shared/peers beside the repository
+SHARED = os.environ.get("CORPLEX_SHARED", Path(__file__).resolve().parent.parent.parent / "shared")
+PEERS = Path(SHARED) / "peers"
 
 # PTB tag -> UD UPOS, the usual many-to-one map (approximate: RP, TO, IN
 # and WDT depend on context in UD)
@@ -33,35 +42,16 @@ UPOS = {
 BRACKETS = {"-LRB-": "(", "-RRB-": ")", "-LCB-": "{", "-RCB-": "}", "-LSB-": "[", "-RSB-": "]"}
 
 
-def trees(text):
-    """The top-level bracketed trees of a .mrg file."""
-    depth, start = 0, 0
-    for i, ch in enumerate(text):
-        if ch == "(":
-            if depth == 0:
-                start = i
-            depth += 1
-        elif ch == ")":
-            depth -= 1
-            if depth == 0:
-                yield text[start : i + 1]
-
-
 def main(folder, out_path):
-    n = 0
+    _, (_, trees) = reference_module(PEERS).read_corpus(Path(folder), None, None)
     with open(out_path, "w", encoding="utf-8") as out:
-        for f in sorted(glob.glob(folder + "/*.mrg")):
-            for t in trees(open(f, encoding="utf-8").read()):
-                leaves = [(tag, w) for tag, w in re.findall(r"\(([^\s()]+) ([^\s()]+)\)", t) if tag != "-NONE-"]
-                if not leaves:
-                    continue
-                n += 1
-                out.write(f"# sent_id = ptb-{n}\n")
-                for k, (tag, w) in enumerate(leaves):
-                    rel = "root" if k == 0 else "dep"
-                    out.write(f"{k + 1}\t{BRACKETS.get(w, w)}\t_\t{UPOS.get(tag, 'X')}\t{tag}\t_\t{k}\t{rel}\t_\t_\n")
-                out.write("\n")
-    print(f"{n} sentences", file=sys.stderr)
+        for n, t in enumerate(trees, 1):
+            out.write(f"# sent_id = ptb-{n}\n")
+            for k, (w, tag) in enumerate(t.pos()):
+                rel = "root" if k == 0 else "dep"
+                out.write(f"{k + 1}\t{BRACKETS.get(w, w)}\t_\t{UPOS.get(tag, 'X')}\t{tag}\t_\t{k}\t{rel}\t_\t_\n")
+            out.write("\n")
+    print(f"{len(trees)} sentences", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -67,6 +67,7 @@ fn tiny_encoder(dir: &Path) {
         word_shape: WordShape::None,
         decoder: Decoder::ChuLiuEdmonds,
         tag_pairs: Vec::new(),
+        fast_guide: Default::default(),
     };
     let mut t = HashMap::new();
     let mut state = 12345u64;
@@ -803,4 +804,121 @@ fn training_can_start_from_an_accurate_model() {
             && e.contains("--init"),
         "{e}"
     );
+}
+
+/// The shipped model folder with its config's `fast_guide` replaced
+/// (`None`: removed), the weights linked or copied, the tokenizer path
+/// made absolute.
+fn shipped_with_guide(to: &Path, guide: Option<serde_json::Value>) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/accurate");
+    std::fs::create_dir_all(to).unwrap();
+    let w = to.join("model.safetensors");
+    if std::fs::hard_link(src.join("model.safetensors"), &w).is_err() {
+        std::fs::copy(src.join("model.safetensors"), &w).unwrap();
+    }
+    let mut cfg: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(src.join("config.json")).unwrap()).unwrap();
+    let tok = src.join(cfg["tokenizer"].as_str().expect("tokenizer recorded"));
+    cfg["tokenizer"] = tok.canonicalize().unwrap().display().to_string().into();
+    let obj = cfg.as_object_mut().unwrap();
+    match guide {
+        Some(g) => obj.insert("fast_guide".into(), g),
+        None => obj.remove("fast_guide"),
+    };
+    std::fs::write(to.join("config.json"), cfg.to_string()).unwrap();
+    to.to_path_buf()
+}
+
+/// `syntax eval --out` of `gold`: the predicted sentences.
+fn eval_out(gold: &Path, out: &Path, accurate: Option<&Path>) -> Vec<conllu::Sentence> {
+    let mut args = vec![
+        "syntax".to_string(),
+        "eval".into(),
+        "--conllu".into(),
+        gold.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ];
+    if let Some(m) = accurate {
+        args.extend([
+            "--syntax".into(),
+            "accurate".into(),
+            "--syntax-model".into(),
+        ]);
+        args.push(m.display().to_string());
+    }
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = corplex(&a);
+    assert!(o.status.success(), "{}", stderr(&o));
+    conllu::read_file(out).unwrap()
+}
+
+/// `fast_guide` adds its weights to the model's log-probabilities of the
+/// fast pipeline's choices: with huge weights the accurate pipeline gives
+/// the fast tags (where the model has the pair), heads (where the fast
+/// tree has one root, which every decoded tree has) and labels; without
+/// one it is the model alone; the shipped weights change some words.
+#[test]
+fn the_fast_guide_pulls_the_model_toward_the_fast_pipeline() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    let gold = head(
+        &nlp().join("ud_english_ewt/en_ewt-ud-test.conllu"),
+        120,
+        &t.join("gold.conllu"),
+    );
+    let huge = serde_json::json!({"arc": 1000.0, "tag": 1000.0, "label": 1000.0});
+    let fast = eval_out(&gold, &t.join("fast.conllu"), None);
+    let pulled = eval_out(
+        &gold,
+        &t.join("pulled.conllu"),
+        Some(&shipped_with_guide(&t.join("huge"), Some(huge))),
+    );
+    let alone = eval_out(
+        &gold,
+        &t.join("alone.conllu"),
+        Some(&shipped_with_guide(&t.join("alone"), None)),
+    );
+    let shipped = eval_out(
+        &gold,
+        &t.join("shipped.conllu"),
+        Some(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("models/accurate")
+                .as_path(),
+        ),
+    );
+    let cfg: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/accurate/config.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert!(cfg["fast_guide"]["arc"].as_f64().unwrap() > 0.0);
+    let pairs: std::collections::HashSet<(String, String)> = cfg["tag_pairs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p[0].as_str().unwrap().into(), p[1].as_str().unwrap().into()))
+        .collect();
+    let (mut words, mut tagged, mut headed, mut differ) = (0, 0, 0, 0);
+    for (((f, p), a), s) in fast.iter().zip(&pulled).zip(&alone).zip(&shipped) {
+        let one_root = f.words.iter().filter(|w| w.head == 0).count() == 1;
+        for (((fw, pw), aw), sw) in f.words.iter().zip(&p.words).zip(&a.words).zip(&s.words) {
+            words += 1;
+            if pairs.contains(&(fw.upos.clone(), fw.xpos.clone())) {
+                assert_eq!((&pw.upos, &pw.xpos), (&fw.upos, &fw.xpos), "{}", fw.form);
+                tagged += 1;
+            }
+            if one_root {
+                assert_eq!((pw.head, &pw.deprel), (fw.head, &fw.deprel), "{}", fw.form);
+                headed += 1;
+            }
+            differ += ((aw.head, &aw.deprel, &aw.upos) != (sw.head, &sw.deprel, &sw.upos)) as usize;
+        }
+    }
+    assert!(
+        tagged * 10 >= words * 9 && headed * 2 >= words,
+        "{tagged} {headed} of {words}"
+    );
+    assert!(differ > 0, "the shipped guide changed nothing");
 }

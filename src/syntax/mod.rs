@@ -253,7 +253,7 @@ impl Pipeline {
     pub fn annotate_many(&self, docs: &mut [Doc], parse: bool) -> Result<()> {
         #[cfg(feature = "transformer")]
         if let Some(acc) = &self.accurate {
-            return acc.annotate_many(docs);
+            return acc.annotate_many(docs, self);
         }
         docs.iter_mut()
             .try_for_each(|d| self.annotate_with(d, parse))
@@ -265,7 +265,7 @@ impl Pipeline {
     pub fn annotate_with(&self, doc: &mut Doc, parse: bool) -> Result<()> {
         #[cfg(feature = "transformer")]
         if let Some(acc) = &self.accurate {
-            return acc.annotate(doc);
+            return acc.annotate(doc, self);
         }
         let n = doc.tokens.len();
         let mut syn = crate::doc::Syntax {
@@ -355,10 +355,17 @@ impl Pipeline {
     pub fn predict(&self, sents: &[Vec<&str>]) -> Result<Vec<(Vec<u16>, parser::Parse)>> {
         #[cfg(feature = "transformer")]
         if let Some(acc) = &self.accurate {
-            return acc.predict(sents);
+            let fast = acc.wants_fast().then(|| self.predict_fast(sents));
+            return acc.predict(sents, fast.as_deref());
         }
+        Ok(self.predict_fast(sents))
+    }
+
+    /// [`Pipeline::predict`] with the perceptrons, whatever else the
+    /// pipeline has (the accurate model's guide).
+    pub fn predict_fast(&self, sents: &[Vec<&str>]) -> Vec<(Vec<u16>, parser::Parse)> {
         use rayon::prelude::*;
-        Ok(sents
+        sents
             .par_iter()
             .map(|words| {
                 let tags = self.tagger.tag(words);
@@ -366,7 +373,7 @@ impl Pipeline {
                 let p = self.parser.parse(words, &xpos);
                 (tags, p)
             })
-            .collect())
+            .collect()
     }
 
     /// The `--syntax` name of this pipeline: `accurate` or `fast`.

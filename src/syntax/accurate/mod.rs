@@ -78,7 +78,7 @@ pub fn choose(
 }
 
 #[cfg(feature = "transformer")]
-pub use load::{Accurate, Mapped, Predicted};
+pub use load::{Accurate, Guide, Mapped, Predicted};
 
 #[cfg(feature = "transformer")]
 mod load {
@@ -113,6 +113,38 @@ mod load {
 
     /// A tag id per slot of each sentence of a batch, `[B][N]`.
     type SlotTags = Vec<Vec<usize>>;
+
+    /// The fast pipeline's choices for each word of each sentence, in the
+    /// accurate model's ids ([`AccurateConfig::fast_guide`]): head (a
+    /// root its own), (UPOS, XPOS) where the model has both tags, label
+    /// where the model has it.
+    #[derive(Debug, Clone, Default)]
+    pub struct Guide {
+        /// Head of each word.
+        pub heads: Vec<Vec<usize>>,
+        /// (UPOS, XPOS) ids of each word.
+        pub tags: Vec<Vec<Option<(usize, usize)>>>,
+        /// Label id of each word.
+        pub labels: Vec<Vec<Option<usize>>>,
+    }
+
+    /// The guide's entry for slot `d` (1-based) of a unit starting at word
+    /// `o` of sentence `si`.
+    fn guide_at<T: Copy>(v: &[Vec<T>], si: usize, o: usize, d: usize) -> Option<T> {
+        v.get(si)?.get(o + d - 1).copied()
+    }
+
+    /// The slot (0 = root) of sentence word `h`, the head of slot `d` of a
+    /// unit of `len` words starting at word `o`; none outside the unit.
+    fn slot_of(h: usize, o: usize, d: usize, len: usize) -> Option<usize> {
+        if h == o + d - 1 {
+            Some(0)
+        } else if (o..o + len).contains(&h) {
+            Some(h - o + 1)
+        } else {
+            None
+        }
+    }
 
     /// The loaded accurate pipeline: network, tokenizer, device.
     pub struct Accurate {
@@ -343,6 +375,17 @@ mod load {
 
         /// Tag and parse sentences (gold-tokenized words).
         pub fn analyze(&self, sents: &[Vec<&str>]) -> Result<Vec<Predicted>> {
+            self.analyze_guided(sents, None)
+        }
+
+        /// [`Accurate::analyze`], with the config's
+        /// [`AccurateConfig::fast_guide`] weights added for the choices in
+        /// `guide` (one entry per sentence).
+        pub fn analyze_guided(
+            &self,
+            sents: &[Vec<&str>],
+            guide: Option<&Guide>,
+        ) -> Result<Vec<Predicted>> {
             let max = self.max_pieces();
             // units: (sentence, first word, pieces per word, word shapes),
             // each fitting
@@ -389,7 +432,7 @@ mod load {
                     end += 1;
                 }
                 let batch: Vec<&Unit> = order[at..end].iter().map(|&i| &units[i]).collect();
-                let res = self.run_batch(&batch).map_err(crate::nn::cerr)?;
+                let res = self.run_batch(&batch, guide).map_err(crate::nn::cerr)?;
                 for (u, p) in batch.iter().zip(res) {
                     let o = &mut out[u.0];
                     for (k, w) in (u.1..u.1 + p.upos.len()).enumerate() {
@@ -407,13 +450,21 @@ mod load {
         /// UPOS and XPOS of every slot `[B][N]`: the best of each apart, or,
         /// with tag pairs, the best pair (summed log-probabilities; ties go to
         /// the first pair).
-        fn tags(&self, s: &model::Scores) -> candle_core::Result<(SlotTags, SlotTags)> {
+        /// With a guide, the fast tagger's (UPOS, XPOS) of each slot gets
+        /// the guide's tag weight (on the pair, or on each tag apart).
+        fn tags(
+            &self,
+            s: &model::Scores,
+            guided: Option<(&Guide, &[&Unit])>,
+        ) -> candle_core::Result<(SlotTags, SlotTags)> {
             let to_usize = |v: Vec<Vec<u32>>| -> Vec<Vec<usize>> {
                 v.into_iter()
                     .map(|r| r.into_iter().map(|t| t as usize).collect())
                     .collect()
             };
-            if self.pairs.is_empty() {
+            let w = self.net.config.fast_guide.tag as f32;
+            let guided = guided.filter(|_| w != 0.0);
+            if self.pairs.is_empty() && guided.is_none() {
                 let upos = s.upos.argmax(D::Minus1)?.to_vec2()?;
                 let xpos = s.xpos.argmax(D::Minus1)?.to_vec2()?;
                 return Ok((to_usize(upos), to_usize(xpos)));
@@ -423,19 +474,49 @@ mod load {
             let xp: Vec<Vec<Vec<f32>>> =
                 candle_nn::ops::log_softmax(&s.xpos, D::Minus1)?.to_vec3()?;
             let (mut upos, mut xpos) = (Vec::new(), Vec::new());
-            for (u, x) in up.iter().zip(&xp) {
+            for (k, (u, x)) in up.iter().zip(&xp).enumerate() {
                 let mut best_u = Vec::with_capacity(u.len());
                 let mut best_x = Vec::with_capacity(u.len());
-                for (pu, px) in u.iter().zip(x) {
-                    let mut best = (f32::NEG_INFINITY, self.pairs[0]);
-                    for &(i, j) in &self.pairs {
-                        let v = pu[i] + px[j];
-                        if v > best.0 {
-                            best = (v, (i, j));
+                for (d, (pu, px)) in u.iter().zip(x).enumerate() {
+                    let fast = guided.and_then(|(g, units)| {
+                        guide_at(&g.tags, units[k].0, units[k].1, d.max(1)).flatten()
+                    });
+                    let bonus = |i: usize, j: usize| -> f32 {
+                        match fast {
+                            Some((fu, fx)) if self.pairs.is_empty() => {
+                                w * ((fu == i) as u8 as f32 + (fx == j) as u8 as f32)
+                            }
+                            Some(f) if f == (i, j) => w,
+                            _ => 0.0,
                         }
-                    }
-                    best_u.push(best.1 .0);
-                    best_x.push(best.1 .1);
+                    };
+                    let best = if self.pairs.is_empty() {
+                        let arg = |p: &[f32], on_u: bool| {
+                            let mut b = (f32::NEG_INFINITY, 0);
+                            for (i, &v) in p.iter().enumerate() {
+                                let v = v + match fast {
+                                    Some((fu, fx)) if (if on_u { fu } else { fx }) == i => w,
+                                    _ => 0.0,
+                                };
+                                if v > b.0 {
+                                    b = (v, i);
+                                }
+                            }
+                            b.1
+                        };
+                        (arg(pu, true), arg(px, false))
+                    } else {
+                        let mut best = (f32::NEG_INFINITY, self.pairs[0]);
+                        for &(i, j) in &self.pairs {
+                            let v = pu[i] + px[j] + bonus(i, j);
+                            if v > best.0 {
+                                best = (v, (i, j));
+                            }
+                        }
+                        best.1
+                    };
+                    best_u.push(best.0);
+                    best_x.push(best.1);
                 }
                 upos.push(best_u);
                 xpos.push(best_x);
@@ -443,7 +524,12 @@ mod load {
             Ok((upos, xpos))
         }
 
-        fn run_batch(&self, units: &[&Unit]) -> candle_core::Result<Vec<Predicted>> {
+        fn run_batch(
+            &self,
+            units: &[&Unit],
+            guide: Option<&Guide>,
+        ) -> candle_core::Result<Vec<Predicted>> {
+            let gw = self.net.config.fast_guide;
             let pieces: Vec<&[Vec<u32>]> = units.iter().map(|u| u.2.as_slice()).collect();
             let shapes: Vec<&[u32]> = units.iter().map(|u| u.3.as_slice()).collect();
             let c = &self.net.config;
@@ -455,16 +541,26 @@ mod load {
                 &self.device,
             )?;
             let s = self.net.forward(&b, None)?;
-            let (upos, xpos) = self.tags(&s)?;
+            let (upos, xpos) = self.tags(&s, guide.map(|g| (g, units)))?;
             let arcs: Vec<Vec<Vec<f32>>> =
                 candle_nn::ops::log_softmax(&s.arcs, D::Minus1)?.to_vec3()?;
             let n = b.lens.iter().copied().max().unwrap_or(0) + 1;
             let mut heads_slot = vec![0u32; b.lens.len() * n];
             let mut trees = Vec::with_capacity(b.lens.len());
             for (k, &len) in b.lens.iter().enumerate() {
-                let m: Vec<Vec<f64>> = (0..=len)
+                let mut m: Vec<Vec<f64>> = (0..=len)
                     .map(|d| (0..=len).map(|h| arcs[k][d][h] as f64).collect())
                     .collect();
+                if let Some(g) = guide.filter(|_| gw.arc != 0.0) {
+                    let (si, o) = (units[k].0, units[k].1);
+                    for (d, row) in m.iter_mut().enumerate().skip(1) {
+                        if let Some(h) =
+                            guide_at(&g.heads, si, o, d).and_then(|h| slot_of(h, o, d, len))
+                        {
+                            row[h] += gw.arc;
+                        }
+                    }
+                }
                 let h = match c.decoder {
                     Decoder::ChuLiuEdmonds => mst::decode(&m),
                     Decoder::Eisner => mst::decode_projective(&m),
@@ -475,7 +571,44 @@ mod load {
                 trees.push(h);
             }
             let ht = Tensor::from_vec(heads_slot, (b.lens.len(), n), &self.device)?;
-            let labels: Vec<Vec<u32>> = self.net.labels(&s, &ht)?.argmax(D::Minus1)?.to_vec2()?;
+            let label_scores = self.net.labels(&s, &ht)?;
+            let labels: Vec<Vec<u32>> = match guide.filter(|_| gw.label != 0.0) {
+                None => label_scores.argmax(D::Minus1)?.to_vec2()?,
+                Some(g) => {
+                    // the fast label gets the bonus where the heads agree
+                    let lp: Vec<Vec<Vec<f32>>> =
+                        candle_nn::ops::log_softmax(&label_scores, D::Minus1)?.to_vec3()?;
+                    lp.iter()
+                        .enumerate()
+                        .map(|(k, rows)| {
+                            let (si, o, len) = (units[k].0, units[k].1, b.lens[k]);
+                            rows.iter()
+                                .enumerate()
+                                .map(|(d, p)| {
+                                    let agree = d >= 1
+                                        && d <= len
+                                        && guide_at(&g.heads, si, o, d)
+                                            .and_then(|h| slot_of(h, o, d, len))
+                                            == Some(trees[k][d]);
+                                    let fast = guide_at(&g.labels, si, o, d.max(1)).flatten();
+                                    let mut best = (f32::NEG_INFINITY, 0u32);
+                                    for (l, &v) in p.iter().enumerate() {
+                                        let v = v + if agree && fast == Some(l) {
+                                            gw.label as f32
+                                        } else {
+                                            0.0
+                                        };
+                                        if v > best.0 {
+                                            best = (v, l as u32);
+                                        }
+                                    }
+                                    best.1
+                                })
+                                .collect()
+                        })
+                        .collect()
+                }
+            };
             Ok(b.lens
                 .iter()
                 .enumerate()
@@ -533,6 +666,11 @@ mod load {
         class: Vec<Vec<u16>>,
         /// Pipeline label index of each model label.
         label: Vec<u16>,
+        /// Model (UPOS, XPOS) ids of each pipeline tag class, where the
+        /// model has both tags.
+        pair_of: Vec<Option<(usize, usize)>>,
+        /// Model label id of each pipeline label, where the model has it.
+        label_of: Vec<Option<usize>>,
     }
 
     impl Mapped {
@@ -574,22 +712,63 @@ mod load {
                 };
                 label.push(u16::try_from(at).map_err(|_| Error::Other("too many labels".into()))?);
             }
+            let mut pair_of = vec![None; classes.len()];
+            for (x, row) in class.iter().enumerate() {
+                for (u, &c) in row.iter().enumerate() {
+                    pair_of[c as usize] = Some((u, x));
+                }
+            }
+            let mut label_of = vec![None; labels.len()];
+            for (l, &pl) in label.iter().enumerate() {
+                label_of[pl as usize] = Some(l);
+            }
             p.accurate = Some(Mapped {
                 model,
                 class,
                 label,
+                pair_of,
+                label_of,
             });
             Ok(p)
         }
 
-        /// Tag classes and parses of gold-tokenized sentences.
+        /// Whether the config asks for the fast pipeline's choices
+        /// ([`AccurateConfig::fast_guide`]).
+        pub fn wants_fast(&self) -> bool {
+            !self.model.config().fast_guide.is_none()
+        }
+
+        /// Tag classes and parses of gold-tokenized sentences; `fast`, the
+        /// fast pipeline's of the same sentences, guides the model where
+        /// its config says so ([`Mapped::wants_fast`]).
         pub fn predict(
             &self,
             sents: &[Vec<&str>],
+            fast: Option<&[(Vec<u16>, crate::syntax::parser::Parse)]>,
         ) -> Result<Vec<(Vec<u16>, crate::syntax::parser::Parse)>> {
+            let guide = fast.filter(|_| self.wants_fast()).map(|f| Guide {
+                heads: f.iter().map(|(_, p)| p.heads.clone()).collect(),
+                tags: f
+                    .iter()
+                    .map(|(t, _)| {
+                        t.iter()
+                            .map(|&c| self.pair_of.get(c as usize).copied().flatten())
+                            .collect()
+                    })
+                    .collect(),
+                labels: f
+                    .iter()
+                    .map(|(_, p)| {
+                        p.labels
+                            .iter()
+                            .map(|&l| self.label_of.get(l as usize).copied().flatten())
+                            .collect()
+                    })
+                    .collect(),
+            });
             Ok(self
                 .model
-                .analyze(sents)?
+                .analyze_guided(sents, guide.as_ref())?
                 .into_iter()
                 .map(|p| {
                     let tags = p
@@ -608,14 +787,23 @@ mod load {
         }
 
         /// Tag and parse every sentence of a document, filling its syntax layer.
-        pub fn annotate(&self, doc: &mut crate::doc::Doc) -> Result<()> {
-            self.annotate_many(std::slice::from_mut(doc))
+        pub fn annotate(
+            &self,
+            doc: &mut crate::doc::Doc,
+            fast: &crate::syntax::Pipeline,
+        ) -> Result<()> {
+            self.annotate_many(std::slice::from_mut(doc), fast)
         }
 
         /// [`Mapped::annotate`] for many documents at once: their sentences
         /// are batched together (sorted by length across documents, so a
         /// short document's sentences are not padded to its longest one).
-        pub fn annotate_many(&self, docs: &mut [crate::doc::Doc]) -> Result<()> {
+        /// `fast` is the pipeline whose perceptrons give the guide.
+        pub fn annotate_many(
+            &self,
+            docs: &mut [crate::doc::Doc],
+            fast: &crate::syntax::Pipeline,
+        ) -> Result<()> {
             let sents: Vec<Vec<&str>> = docs
                 .iter()
                 .flat_map(|doc| {
@@ -626,7 +814,8 @@ mod load {
                     })
                 })
                 .collect();
-            let mut pred = self.predict(&sents)?.into_iter();
+            let guide = self.wants_fast().then(|| fast.predict_fast(&sents));
+            let mut pred = self.predict(&sents, guide.as_deref())?.into_iter();
             drop(sents);
             for doc in docs.iter_mut() {
                 let n = doc.tokens.len();

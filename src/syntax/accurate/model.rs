@@ -169,6 +169,38 @@ pub struct AccurateConfig {
     /// disagree, as `NOUN` with `VB` would).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub tag_pairs: Vec<[String; 2]>,
+    /// Reparsing with the fast pipeline's output (Sagae & Lavie 2006):
+    /// weights added to the model's log-probabilities of what the fast
+    /// tagger and parser chose. All zero (or absent): the model alone.
+    #[serde(default, skip_serializing_if = "FastGuide::is_none")]
+    pub fast_guide: FastGuide,
+}
+
+/// [`AccurateConfig::fast_guide`]: log-probability bonuses (nats) for the
+/// fast pipeline's choices, set after training on the dev set (a grid
+/// search with `syntax eval`, see `models/README.md`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FastGuide {
+    /// Added to each word's arc from the fast parser's head, before the
+    /// tree is decoded.
+    #[serde(default)]
+    pub arc: f64,
+    /// Added to the (UPOS, XPOS) pair, or to the UPOS and to the XPOS,
+    /// that the fast tagger gave the word.
+    #[serde(default)]
+    pub tag: f64,
+    /// Added to the fast parser's label of a word whose head the two
+    /// agree on.
+    #[serde(default)]
+    pub label: f64,
+}
+
+impl FastGuide {
+    /// No guidance (every weight 0).
+    pub fn is_none(&self) -> bool {
+        self.arc == 0.0 && self.tag == 0.0 && self.label == 0.0
+    }
 }
 
 /// [`AccurateConfig::tag_pairs`] of training words given as (UPOS, XPOS):

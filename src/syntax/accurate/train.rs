@@ -354,6 +354,7 @@ pub fn train(a: &AccurateTrainConfig) -> Result<Vec<EpochScores>> {
         word_shape: a.word_shape,
         decoder: a.decoder,
         tag_pairs: Vec::new(),
+        fast_guide: Default::default(),
     };
     let mut config = config;
     if a.tag_pairs {

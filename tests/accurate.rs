@@ -622,7 +622,7 @@ fn weights_that_do_not_match_the_config_are_exit_2() {
 /// The shipped model (`models/accurate/`, loaded by default) on the first
 /// 300 sentences of EWT test and Atis test (measured at commit: 96.90 /
 /// 89.30 and 97.97 / 94.19, run 6 with Eisner decoding and tag pairs;
-/// gold tokens): a regression
+/// with the fast guide 97.42 / 90.72 and 98.31 / 94.42; gold tokens): a regression
 /// bound a few points under the scores measured when it was committed
 /// (models/README.md gives the full test sets' scores). Both sets are
 /// held out from its training and model selection.
@@ -682,7 +682,8 @@ fn the_shipped_model_loads_by_default_and_parses_held_out_sentences() {
 
 /// Regression bounds (UPOS, UAS) of the shipped model on the first 300
 /// sentences of EWT test and Atis test (measured when it was committed:
-/// 96.90 / 89.30 and 97.97 / 94.19; the fast models: about 95 / 84).
+/// 96.90 / 89.30 and 97.97 / 94.19, with the fast guide 97.42 / 90.72 and
+/// 98.31 / 94.42; the fast models: about 95 / 84).
 const SHIPPED_EWT: (f64, f64) = (95.0, 86.0);
 const SHIPPED_ATIS: (f64, f64) = (97.0, 92.5);
 

@@ -481,34 +481,23 @@ mod load {
                     let fast = guided.and_then(|(g, units)| {
                         guide_at(&g.tags, units[k].0, units[k].1, d.max(1)).flatten()
                     });
-                    let bonus = |i: usize, j: usize| -> f32 {
-                        match fast {
-                            Some((fu, fx)) if self.pairs.is_empty() => {
-                                w * ((fu == i) as u8 as f32 + (fx == j) as u8 as f32)
-                            }
-                            Some(f) if f == (i, j) => w,
-                            _ => 0.0,
-                        }
-                    };
                     let best = if self.pairs.is_empty() {
-                        let arg = |p: &[f32], on_u: bool| {
+                        // each tag apart, the fast one of each with the weight
+                        let arg = |p: &[f32], fast: Option<usize>| {
                             let mut b = (f32::NEG_INFINITY, 0);
                             for (i, &v) in p.iter().enumerate() {
-                                let v = v + match fast {
-                                    Some((fu, fx)) if (if on_u { fu } else { fx }) == i => w,
-                                    _ => 0.0,
-                                };
+                                let v = v + if fast == Some(i) { w } else { 0.0 };
                                 if v > b.0 {
                                     b = (v, i);
                                 }
                             }
                             b.1
                         };
-                        (arg(pu, true), arg(px, false))
+                        (arg(pu, fast.map(|f| f.0)), arg(px, fast.map(|f| f.1)))
                     } else {
                         let mut best = (f32::NEG_INFINITY, self.pairs[0]);
                         for &(i, j) in &self.pairs {
-                            let v = pu[i] + px[j] + bonus(i, j);
+                            let v = pu[i] + px[j] + if fast == Some((i, j)) { w } else { 0.0 };
                             if v > best.0 {
                                 best = (v, (i, j));
                             }

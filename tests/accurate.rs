@@ -895,6 +895,12 @@ fn the_fast_guide_pulls_the_model_toward_the_fast_pipeline() {
     )
     .unwrap();
     assert!(cfg["fast_guide"]["arc"].as_f64().unwrap() > 0.0);
+    let labels: std::collections::HashSet<&str> = cfg["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_str().unwrap())
+        .collect();
     let pairs: std::collections::HashSet<(String, String)> = cfg["tag_pairs"]
         .as_array()
         .unwrap()
@@ -911,7 +917,11 @@ fn the_fast_guide_pulls_the_model_toward_the_fast_pipeline() {
                 tagged += 1;
             }
             if one_root {
-                assert_eq!((pw.head, &pw.deprel), (fw.head, &fw.deprel), "{}", fw.form);
+                assert_eq!(pw.head, fw.head, "{}", fw.form);
+                // a label the model has (every label of the shipped parser)
+                if labels.contains(fw.deprel.as_str()) || fw.head == 0 {
+                    assert_eq!(pw.deprel, fw.deprel, "{}", fw.form);
+                }
                 headed += 1;
             }
             differ += ((aw.head, &aw.deprel, &aw.upos) != (sw.head, &sw.deprel, &sw.upos)) as usize;
@@ -922,4 +932,17 @@ fn the_fast_guide_pulls_the_model_toward_the_fast_pipeline() {
         "{tagged} {headed} of {words}"
     );
     assert!(differ > 0, "the shipped guide changed nothing");
+    // a sentence longer than the encoder's 510 pieces is parsed in parts,
+    // each guided by the fast heads that fall inside it
+    let long = t.join("long.txt");
+    let cmd = "pick up the red block and put it in the bowl ";
+    std::fs::write(&long, cmd.repeat(60)).unwrap();
+    let sents = parse_accurate(&t.join("huge"), &long);
+    assert_eq!(sents.len(), 1);
+    let n = sents[0].words.len();
+    assert_eq!(n, 660);
+    assert!(sents[0]
+        .words
+        .iter()
+        .all(|w| w.head <= n && !w.deprel.is_empty()));
 }

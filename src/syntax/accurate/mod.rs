@@ -134,6 +134,19 @@ mod load {
         v.get(si)?.get(o + d - 1).copied()
     }
 
+    /// Index of the best of `scores` with `w` added at `bonus` (the first
+    /// of equal scores wins).
+    fn best_with_bonus(scores: &[f32], bonus: Option<usize>, w: f32) -> usize {
+        let mut best = (f32::NEG_INFINITY, 0);
+        for (i, &v) in scores.iter().enumerate() {
+            let v = v + if bonus == Some(i) { w } else { 0.0 };
+            if v > best.0 {
+                best = (v, i);
+            }
+        }
+        best.1
+    }
+
     /// The slot (0 = root) of sentence word `h`, the head of slot `d` of a
     /// unit of `len` words starting at word `o`; none outside the unit.
     fn slot_of(h: usize, o: usize, d: usize, len: usize) -> Option<usize> {
@@ -483,17 +496,10 @@ mod load {
                     });
                     let best = if self.pairs.is_empty() {
                         // each tag apart, the fast one of each with the weight
-                        let arg = |p: &[f32], fast: Option<usize>| {
-                            let mut b = (f32::NEG_INFINITY, 0);
-                            for (i, &v) in p.iter().enumerate() {
-                                let v = v + if fast == Some(i) { w } else { 0.0 };
-                                if v > b.0 {
-                                    b = (v, i);
-                                }
-                            }
-                            b.1
-                        };
-                        (arg(pu, fast.map(|f| f.0)), arg(px, fast.map(|f| f.1)))
+                        (
+                            best_with_bonus(pu, fast.map(|f| f.0), w),
+                            best_with_bonus(px, fast.map(|f| f.1), w),
+                        )
                     } else {
                         let mut best = (f32::NEG_INFINITY, self.pairs[0]);
                         for &(i, j) in &self.pairs {
@@ -580,18 +586,8 @@ mod load {
                                             .and_then(|h| slot_of(h, o, d, len))
                                             == Some(trees[k][d]);
                                     let fast = guide_at(&g.labels, si, o, d.max(1)).flatten();
-                                    let mut best = (f32::NEG_INFINITY, 0u32);
-                                    for (l, &v) in p.iter().enumerate() {
-                                        let v = v + if agree && fast == Some(l) {
-                                            gw.label as f32
-                                        } else {
-                                            0.0
-                                        };
-                                        if v > best.0 {
-                                            best = (v, l as u32);
-                                        }
-                                    }
-                                    best.1
+                                    let fast = fast.filter(|_| agree);
+                                    best_with_bonus(p, fast, gw.label as f32) as u32
                                 })
                                 .collect()
                         })

@@ -240,12 +240,42 @@ impl BertEncoder {
         mask: &Tensor,
         extra: Option<&Tensor>,
     ) -> CResult<Tensor> {
+        let x = self.embed(ids, extra)?;
+        // Inference on CPU runs the fused attention (no gradient, and the
+        // same outputs to rounding); training the composed ops.
+        if Self::fused(&x) {
+            self.layers_fused(x, mask, None)
+        } else {
+            self.layers_composed(x, mask)
+        }
+    }
+
+    /// The final hidden states of some pieces only, `[R, hidden]`: row `r`
+    /// is piece `rows[r]` of the flattened `[B·T]` batch (`b·T + t`), zeros
+    /// where `rows[r]` is `u32::MAX`. In inference on CPU the last layer
+    /// computes only those rows after its attention (a word-level model
+    /// reads one piece per word); otherwise all rows, then those.
+    pub fn forward_rows(
+        &self,
+        ids: &Tensor,
+        mask: &Tensor,
+        extra: Option<&Tensor>,
+        rows: &[u32],
+    ) -> CResult<Tensor> {
+        let x = self.embed(ids, extra)?;
+        if Self::fused(&x) {
+            return self.layers_fused(x, mask, Some(rows));
+        }
+        let h = self.layers_composed(x, mask)?;
+        crate::nn::ops::gather_rows(&h.flatten_to(1)?, rows)
+    }
+
+    /// The normalized input embeddings `[B, T, H]` of ids `[B, T]`, with
+    /// `extra` added before the LayerNorm.
+    fn embed(&self, ids: &Tensor, extra: Option<&Tensor>) -> CResult<Tensor> {
         let (b, t) = ids.dims2()?;
         let h = self.config.hidden_size;
-        let nh = self.config.num_attention_heads;
-        let hd = h / nh;
-        let dev = ids.device();
-        let pos = Tensor::arange(0u32, t as u32, dev)?;
+        let pos = Tensor::arange(0u32, t as u32, ids.device())?;
         let x = self
             .word
             .index_select(&ids.flatten_all()?, 0)?
@@ -256,7 +286,20 @@ impl BertEncoder {
             Some(e) => (x + e)?,
             None => x,
         };
-        let mut x = self.emb_norm.forward(&x)?;
+        self.emb_norm.forward(&x)
+    }
+
+    /// Whether [`BertEncoder::layers_fused`] may run on `x`: CPU f32 that
+    /// tracks no gradient.
+    fn fused(x: &Tensor) -> bool {
+        x.device().is_cpu() && x.dtype() == candle_core::DType::F32 && !x.track_op()
+    }
+
+    /// The layers as composed candle ops (differentiable; any device).
+    fn layers_composed(&self, mut x: Tensor, mask: &Tensor) -> CResult<Tensor> {
+        let (b, t, h) = x.dims3()?;
+        let nh = self.config.num_attention_heads;
+        let hd = h / nh;
         // Padding keys get a large negative bias, as transformers does.
         let bias = ((mask.to_dtype(x.dtype())? - 1.0)? * f32::MAX as f64)?.reshape((b, 1, 1, t))?;
         for l in &self.layers {
@@ -274,6 +317,43 @@ impl BertEncoder {
             x = l.out_norm.forward(&(m + &x)?)?;
         }
         Ok(x)
+    }
+
+    /// The layers with [`crate::nn::attention::self_attention`] (inference
+    /// only) over the embeddings `x` `[B, T, H]`; with `rows`, the last
+    /// layer's output projection and MLP run on those rows only (see
+    /// [`BertEncoder::forward_rows`]).
+    fn layers_fused(&self, mut x: Tensor, mask: &Tensor, rows: Option<&[u32]>) -> CResult<Tensor> {
+        let keep: Vec<u32> = mask
+            .to_dtype(candle_core::DType::U32)?
+            .flatten_all()?
+            .to_vec1()?;
+        let heads = self.config.num_attention_heads;
+        let last = self.layers.len().saturating_sub(1);
+        for (i, l) in self.layers.iter().enumerate() {
+            let (q, k, v) = (l.q.forward(&x)?, l.k.forward(&x)?, l.v.forward(&x)?);
+            let mut y = crate::nn::attention::self_attention(&q, &k, &v, &keep, heads)?;
+            if let Some(r) = rows.filter(|_| i == last) {
+                y = crate::nn::ops::gather_rows(&y.flatten_to(1)?, r)?;
+                x = crate::nn::ops::gather_rows(&x.flatten_to(1)?, r)?;
+            }
+            x = l.attn_norm.forward(&(l.attn_out.forward(&y)? + &x)?)?;
+            let m = l.out.forward(&self.act(&l.inter.forward(&x)?)?)?;
+            x = l.out_norm.forward(&(m + &x)?)?;
+        }
+        match rows {
+            None => Ok(x),
+            Some(r) if self.layers.is_empty() => crate::nn::ops::gather_rows(&x.flatten_to(1)?, r),
+            Some(r) => {
+                // the `u32::MAX` rows went through the last layer's
+                // projection and MLP: zero again
+                let same: Vec<u32> = (0..r.len() as u32)
+                    .zip(r)
+                    .map(|(k, &p)| if p == u32::MAX { p } else { k })
+                    .collect();
+                crate::nn::ops::gather_rows(&x, &same)
+            }
+        }
     }
 }
 
@@ -461,5 +541,123 @@ impl BertPos {
             }
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Var;
+
+    /// A random tiny encoder (width 24, 3 heads, 2 layers): its tensors
+    /// plain (inference) or as variables (training's composed ops).
+    fn tiny(vars: bool) -> BertEncoder {
+        let config = BertConfig {
+            vocab_size: 50,
+            hidden_size: 24,
+            num_hidden_layers: 2,
+            num_attention_heads: 3,
+            intermediate_size: 48,
+            max_position_embeddings: 40,
+            type_vocab_size: 2,
+            layer_norm_eps: 1e-12,
+            hidden_act: "gelu".into(),
+            id2label: HashMap::new(),
+        };
+        let mut seed = 7u64;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 0.8
+        };
+        let h = config.hidden_size;
+        let shape = |n: &str| -> Vec<usize> {
+            let lin = |o: usize, i: usize| {
+                if n.ends_with("weight") {
+                    vec![o, i]
+                } else {
+                    vec![o]
+                }
+            };
+            match n {
+                _ if n.contains("word_embeddings") => vec![config.vocab_size, h],
+                _ if n.contains("position_embeddings") => vec![config.max_position_embeddings, h],
+                _ if n.contains("token_type") => vec![config.type_vocab_size, h],
+                _ if n.contains("LayerNorm") => vec![h],
+                _ if n.contains("intermediate") => lin(config.intermediate_size, h),
+                _ if n.contains("output.dense") && !n.contains("attention") => {
+                    lin(h, config.intermediate_size)
+                }
+                _ => lin(h, h),
+            }
+        };
+        let t: HashMap<String, Tensor> = BertEncoder::tensor_names(&config)
+            .into_iter()
+            .map(|n| {
+                let dims = shape(&n);
+                let v: Vec<f32> = (0..dims.iter().product()).map(|_| next()).collect();
+                let x = Tensor::from_vec(v, dims, &Device::Cpu).unwrap();
+                let x = if vars {
+                    Var::from_tensor(&x).unwrap().as_tensor().clone()
+                } else {
+                    x
+                };
+                (n, x)
+            })
+            .collect();
+        BertEncoder::from_tensors(config, &t).unwrap()
+    }
+
+    #[test]
+    fn fused_inference_matches_the_composed_layers_on_real_pieces() {
+        let (fast, composed) = (tiny(false), tiny(true));
+        let (b, t) = (3, 21);
+        let lens = [21usize, 9, 2];
+        let ids: Vec<u32> = (0..b * t).map(|i| (i * 7 % 50) as u32).collect();
+        let keep: Vec<u32> = (0..b * t).map(|i| (i % t < lens[i / t]) as u32).collect();
+        let ids = Tensor::from_vec(ids, (b, t), &Device::Cpu).unwrap();
+        let mask = Tensor::from_vec(keep, (b, t), &Device::Cpu).unwrap();
+        let want = composed.forward(&ids, &mask).unwrap();
+        assert!(want.track_op(), "the variables take the composed path");
+        let got = fast.forward(&ids, &mask).unwrap();
+        let (w, g) = (
+            want.to_vec3::<f32>().unwrap(),
+            got.to_vec3::<f32>().unwrap(),
+        );
+        let mut worst = 0f32;
+        for (bi, &len) in lens.iter().enumerate() {
+            for i in 0..len {
+                for (x, y) in w[bi][i].iter().zip(&g[bi][i]) {
+                    worst = worst.max((x - y).abs());
+                }
+            }
+        }
+        assert!(worst < 1e-4, "largest difference {worst}");
+        // some rows only: the last layer computes those (zeros for MAX)
+        let rows = [0u32, 5, 20, u32::MAX, 21, 29, 42, 43];
+        let part = fast.forward_rows(&ids, &mask, None, &rows).unwrap();
+        let part = part.to_vec2::<f32>().unwrap();
+        let flat = |r: u32| &g[r as usize / t][r as usize % t];
+        for (k, &r) in rows.iter().enumerate() {
+            if r == u32::MAX {
+                assert!(part[k].iter().all(|&x| x == 0.0));
+            } else {
+                let d = part[k].iter().zip(flat(r)).map(|(x, y)| (x - y).abs());
+                assert!(d.fold(0f32, f32::max) < 1e-5, "row {r}");
+            }
+        }
+        // the composed path's rows agree too, and a row past the batch is
+        // an error
+        let cpart = composed.forward_rows(&ids, &mask, None, &rows).unwrap();
+        assert!(
+            crate::nn::ops::max_abs_diff(
+                &cpart.detach(),
+                &Tensor::new(part, &Device::Cpu).unwrap()
+            )
+            .unwrap()
+                < 1e-4
+        );
+        assert!(fast.forward_rows(&ids, &mask, None, &[63]).is_err());
     }
 }

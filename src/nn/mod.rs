@@ -3,6 +3,7 @@
 //!
 //! - [`bert`]: a BERT token classifier (Hugging Face names and layout) and
 //!   the POS backend built on it;
+//! - [`attention`]: BERT self-attention for inference, fused on CPU;
 //! - [`ops`]: fused LayerNorm with its backward pass, inference GELU, the CPU storage
 //!   helpers that corplex's custom candle ops use;
 //! - [`weights`]: safetensors files loaded as f32 tensors;
@@ -10,6 +11,7 @@
 //!
 //! It imports nothing of corplex's but [`crate::error`].
 
+pub mod attention;
 pub mod bert;
 pub mod ops;
 pub mod weights;

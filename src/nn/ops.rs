@@ -47,6 +47,37 @@ pub fn with_cpu_f32<R>(
     f(contiguous::<f32>(cs, l, what)?)
 }
 
+/// Rows `rows` of `x` `[M, H]` as `[R, H]`, zeros where a row is
+/// `u32::MAX` (an error for any other row past `M`). CPU f32 tensors that
+/// track no gradient are copied row by row; others go through candle's
+/// `index_select` and a mask.
+pub fn gather_rows(x: &Tensor, rows: &[u32]) -> candle_core::Result<Tensor> {
+    let (m, h) = x.dims2()?;
+    if let Some(r) = rows.iter().find(|&&r| r != u32::MAX && r as usize >= m) {
+        candle_core::bail!("corplex gather_rows: row {r} of {m}")
+    }
+    if !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 || x.track_op() {
+        let idx: Vec<u32> = rows
+            .iter()
+            .map(|&r| if r == u32::MAX { 0 } else { r })
+            .collect();
+        let keep: Vec<f32> = rows.iter().map(|&r| (r != u32::MAX) as u8 as f32).collect();
+        let idx = Tensor::from_vec(idx, rows.len(), x.device())?;
+        let keep = Tensor::from_vec(keep, (rows.len(), 1), x.device())?.to_dtype(x.dtype())?;
+        return x.index_select(&idx, 0)?.broadcast_mul(&keep);
+    }
+    let out = with_cpu_f32(x, "gather_rows", |xs| {
+        let mut out = vec![0f32; rows.len() * h];
+        for (o, &r) in out.chunks_mut(h.max(1)).zip(rows) {
+            if r != u32::MAX {
+                o.copy_from_slice(&xs[r as usize * h..(r as usize + 1) * h]);
+            }
+        }
+        Ok(out)
+    })?;
+    Tensor::from_vec(out, (rows.len(), h), x.device())
+}
+
 /// Largest absolute difference between two tensors of one shape.
 pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
     (a - b)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()
@@ -215,7 +246,7 @@ const GELU_CHUNK: usize = 1 << 14;
 
 /// `e^x` for `x ≤ 0` (inputs below −87 give 0), branch-free.
 #[inline(always)]
-fn exp_neg(x: f32) -> f32 {
+pub(crate) fn exp_neg(x: f32) -> f32 {
     let x = x.max(-87.0);
     let n = (x * std::f32::consts::LOG2_E).round();
     // x − n·ln 2 in two parts (Cephes)

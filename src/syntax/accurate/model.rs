@@ -407,6 +407,10 @@ pub struct Batch {
     /// Pooling weights `[B, N, T]` (f32): row 0 takes `[CLS]`, row `i` the
     /// pieces of word `i`.
     pub pool: Tensor,
+    /// The piece of each slot `[B·N]` that [`Pooling::First`] reads, as a
+    /// row of the flattened `[B·T]` batch: `[CLS]` for the root, the first
+    /// piece of each word, `u32::MAX` for padding slots.
+    pub first: Vec<u32>,
     /// Additive bias `[B, 1, N]` (f32): 0 for candidate heads (the root and
     /// the sentence's words), a large negative number for padding slots.
     pub head_bias: Tensor,
@@ -540,8 +544,18 @@ impl Biaffine {
         };
         let at = self.config.word_shape;
         let extra = shapes.as_ref().filter(|_| at == WordShape::Pieces);
-        let hidden = self.encoder.forward_with(&b.ids, &b.mask, extra)?; // [B, T, H]
-        let mut words = b.pool.matmul(&hidden)?; // [B, N, H]
+        let mut words = if at_first_piece(&self.config, drop.is_none()) {
+            // inference reads one piece per slot: the encoder's last layer
+            // computes only those
+            let (bsz, n, _) = b.pool.dims3()?;
+            let h = self.config.encoder.hidden_size;
+            self.encoder
+                .forward_rows(&b.ids, &b.mask, extra, &b.first)? // [B·N, H]
+                .reshape((bsz, n, h))?
+        } else {
+            let hidden = self.encoder.forward_with(&b.ids, &b.mask, extra)?; // [B, T, H]
+            b.pool.matmul(&hidden)? // [B, N, H]
+        };
         if let Some(v) = shapes.as_ref().filter(|_| at == WordShape::Words) {
             words = (words + v)?;
         }
@@ -595,6 +609,13 @@ impl Biaffine {
     }
 }
 
+/// Whether the words are read from their first pieces' rows
+/// ([`Batch::first`]) rather than by the pooling matrix: with
+/// [`Pooling::First`] outside training (`inference`), where the two agree.
+fn at_first_piece(c: &AccurateConfig, inference: bool) -> bool {
+    inference && c.pooling == Pooling::First
+}
+
 /// The large negative score of impossible heads.
 pub const NEG: f32 = -1e9;
 
@@ -621,6 +642,7 @@ pub fn make_batch(
     let mut ids = vec![pad; bsz * t];
     let mut mask = vec![0u32; bsz * t];
     let mut pool = vec![0f32; bsz * n * t];
+    let mut first = vec![u32::MAX; bsz * n];
     let mut head_bias = vec![NEG; bsz * n];
     let mut shape = vec![0u32; bsz * n];
     let mut piece_shape = vec![0u32; bsz * t];
@@ -634,8 +656,10 @@ pub fn make_batch(
         row[at] = cls;
         at += 1;
         pool[b * n * t] = 1.0;
+        first[b * n] = (b * t) as u32;
         for (w, p) in words.iter().enumerate() {
             let slot = (b * n + w + 1) * t;
+            first[b * n + w + 1] = (b * t + at) as u32;
             match c.pooling {
                 Pooling::First => pool[slot + at] = 1.0,
                 Pooling::Mean => {
@@ -659,6 +683,7 @@ pub fn make_batch(
         ids: Tensor::from_vec(ids, (bsz, t), dev)?,
         mask: Tensor::from_vec(mask, (bsz, t), dev)?,
         pool: Tensor::from_vec(pool, (bsz, n, t), dev)?,
+        first,
         head_bias: Tensor::from_vec(head_bias, (bsz, 1, n), dev)?,
         shapes: match c.word_shape {
             WordShape::None => None,

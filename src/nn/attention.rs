@@ -1,0 +1,269 @@
+//! BERT self-attention for inference on CPU f32, fused: for every sentence,
+//! head and real piece, `softmax(q·kᵀ/√d)·v` over the sentence's real
+//! pieces in one pass. It reads q, k and v in their `[B, T, H]` rows (no
+//! head split, transposed copy, score tensor or padded keys) and writes
+//! every head's output back in place; padding rows stay zero, as no real
+//! piece attends to them.
+//!
+//! The composed candle ops (`bert.rs`) stay for training: this kernel has
+//! no backward pass, and callers use it only on tensors that track no
+//! gradient.
+
+use candle_core::Tensor;
+use rayon::prelude::*;
+
+use super::ops::{exp_neg, with_cpu_f32};
+
+/// Query rows per parallel work unit.
+const QUERY_ROWS: usize = 16;
+
+/// Self-attention of `heads` heads over `q`, `k` and `v` `[B, T, H]` (CPU
+/// f32), where `keep` `[B·T]` is 1 for the real pieces of each sentence
+/// and 0 for padding: every real row of the result `[B, T, H]` holds, for
+/// each head `h`, `Σ_j softmax_j(q_h·k_{h,j}/√d)·v_{h,j}` over the real
+/// pieces `j` of its sentence, `d = H / heads`; padding rows are zero.
+pub fn self_attention(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    keep: &[u32],
+    heads: usize,
+) -> candle_core::Result<Tensor> {
+    let (b, t, h) = q.dims3()?;
+    if k.dims() != q.dims() || v.dims() != q.dims() || keep.len() != b * t {
+        candle_core::bail!(
+            "corplex attention: q {:?}, k {:?}, v {:?}, keep [{}]",
+            q.dims(),
+            k.dims(),
+            v.dims(),
+            keep.len()
+        )
+    }
+    if heads == 0 || !h.is_multiple_of(heads) {
+        candle_core::bail!("corplex attention: {heads} heads for width {h}")
+    }
+    let mut out = vec![0f32; b * t * h];
+    with_cpu_f32(q, "attention", |qs| {
+        with_cpu_f32(k, "attention", |ks| {
+            with_cpu_f32(v, "attention", |vs| {
+                let s = t * h;
+                out.par_chunks_mut(s.max(1))
+                    .enumerate()
+                    .for_each(|(bi, o)| {
+                        let real: Vec<usize> = (0..t).filter(|&i| keep[bi * t + i] != 0).collect();
+                        let k_t = keys_by_head(&ks[bi * s..(bi + 1) * s], &real, h);
+                        let sent = Sentence {
+                            q: &qs[bi * s..(bi + 1) * s],
+                            k_t: &k_t,
+                            v: &vs[bi * s..(bi + 1) * s],
+                            real: &real,
+                            width: h,
+                            heads,
+                        };
+                        o.par_chunks_mut(QUERY_ROWS * h)
+                            .enumerate()
+                            .for_each(|(c, rows)| sent.rows(c * QUERY_ROWS, rows));
+                    });
+                Ok(())
+            })
+        })
+    })?;
+    Tensor::from_vec(out, (b, t, h), q.device())
+}
+
+/// The keys of a sentence's real pieces by head, transposed: `[heads, d,
+/// R]` for rows `k` `[T, H]` and the `R` real pieces `real`, so that one
+/// query's scores against all keys are sums of contiguous rows.
+fn keys_by_head(k: &[f32], real: &[usize], h: usize) -> Vec<f32> {
+    let r = real.len();
+    let mut out = vec![0f32; h * r];
+    for (j, &p) in real.iter().enumerate() {
+        // column c of a row is dimension c % d of head c / d: row c of the
+        // `[heads·d, R]` result
+        for (c, &x) in k[p * h..(p + 1) * h].iter().enumerate() {
+            out[c * r + j] = x;
+        }
+    }
+    out
+}
+
+/// One sentence's q and v rows `[T, H]`, its keys by head
+/// ([`keys_by_head`]) and its real pieces.
+struct Sentence<'a> {
+    q: &'a [f32],
+    k_t: &'a [f32],
+    v: &'a [f32],
+    real: &'a [usize],
+    width: usize,
+    heads: usize,
+}
+
+impl Sentence<'_> {
+    /// The output rows `first..` (as many as `out` holds, `[r, H]`).
+    fn rows(&self, first: usize, out: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { self.rows_avx2(first, out) };
+        }
+        self.rows_generic(first, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn rows_avx2(&self, first: usize, out: &mut [f32]) {
+        self.rows_generic(first, out)
+    }
+
+    #[inline(always)]
+    fn rows_generic(&self, first: usize, out: &mut [f32]) {
+        let h = self.width;
+        let d = h / self.heads;
+        let scale = 1.0 / (d as f32).sqrt();
+        let r = self.real.len();
+        let mut p = vec![0f32; r];
+        let last = first + out.len() / h;
+        // the real queries among these rows (real pieces are few past the
+        // sentence's end, so a search per block is cheap)
+        for &i in self.real.iter().filter(|&&i| i >= first && i < last) {
+            let y_row = &mut out[(i - first) * h..(i - first + 1) * h];
+            for head in 0..self.heads {
+                let o = head * d;
+                let qi = &self.q[i * h + o..i * h + o + d];
+                // p = q·kᵀ over all keys at once: Σ_c q_c · (row c of kᵀ)
+                p.fill(0.0);
+                for (c, &qc) in qi.iter().enumerate() {
+                    let row = &self.k_t[(o + c) * r..(o + c + 1) * r];
+                    for (pj, &kj) in p.iter_mut().zip(row) {
+                        *pj += qc * kj;
+                    }
+                }
+                let max = lanes_max(&p) * scale;
+                for pj in p.iter_mut() {
+                    *pj = exp_neg(*pj * scale - max);
+                }
+                let sum = lanes_sum(&p);
+                let y = &mut y_row[o..o + d];
+                for (&pj, &j) in p.iter().zip(self.real) {
+                    for (y, &vv) in y.iter_mut().zip(&self.v[j * h + o..j * h + o + d]) {
+                        *y += pj * vv;
+                    }
+                }
+                let inv = 1.0 / sum;
+                for y in y.iter_mut() {
+                    *y *= inv;
+                }
+            }
+        }
+    }
+}
+
+/// `Σ a`, in eight lanes (so that it vectorizes) and then across.
+#[inline(always)]
+fn lanes_sum(a: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let mut chunks = a.chunks_exact(8);
+    for c in &mut chunks {
+        for l in 0..8 {
+            acc[l] += c[l];
+        }
+    }
+    acc.iter().sum::<f32>() + chunks.remainder().iter().sum::<f32>()
+}
+
+/// `max a` (−∞ for none), in eight lanes and then across.
+#[inline(always)]
+fn lanes_max(a: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; 8];
+    let mut chunks = a.chunks_exact(8);
+    for c in &mut chunks {
+        for l in 0..8 {
+            acc[l] = acc[l].max(c[l]);
+        }
+    }
+    let rest = chunks
+        .remainder()
+        .iter()
+        .fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+    acc.iter().fold(rest, |m, &x| m.max(x))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, D};
+
+    /// The composed candle ops of `bert.rs`, as training runs them.
+    fn composed(q: &Tensor, k: &Tensor, v: &Tensor, keep: &[u32], heads: usize) -> Tensor {
+        let (b, t, h) = q.dims3().unwrap();
+        let d = h / heads;
+        let split = |y: &Tensor| {
+            y.reshape((b, t, heads, d))
+                .unwrap()
+                .transpose(1, 2)
+                .unwrap()
+                .contiguous()
+                .unwrap()
+        };
+        let mask = Tensor::from_vec(keep.to_vec(), (b, t), &Device::Cpu).unwrap();
+        let bias = ((mask.to_dtype(candle_core::DType::F32).unwrap() - 1.0).unwrap()
+            * f32::MAX as f64)
+            .unwrap()
+            .reshape((b, 1, 1, t))
+            .unwrap();
+        let att = (split(q).matmul(&split(k).t().unwrap()).unwrap() / (d as f64).sqrt()).unwrap();
+        let att = candle_nn::ops::softmax(&att.broadcast_add(&bias).unwrap(), D::Minus1).unwrap();
+        att.matmul(&split(v))
+            .unwrap()
+            .transpose(1, 2)
+            .unwrap()
+            .reshape((b, t, h))
+            .unwrap()
+    }
+
+    #[test]
+    fn fused_attention_matches_the_composed_ops_on_real_rows() {
+        let dev = Device::Cpu;
+        // three sentences of 37 slots (past two query blocks), width 24 =
+        // 3 heads of 8; 37, 5 and 1 real pieces
+        let (b, t, h, heads) = (3, 37, 24, 3);
+        let r = |s: u64| {
+            let mut x = s;
+            let v: Vec<f32> = (0..b * t * h)
+                .map(|_| {
+                    x = x
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    ((x >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 4.0
+                })
+                .collect();
+            Tensor::from_vec(v, (b, t, h), &dev).unwrap()
+        };
+        let (q, k, v) = (r(1), r(2), r(3));
+        let lens = [37, 5, 1];
+        let keep: Vec<u32> = (0..b * t).map(|i| (i % t < lens[i / t]) as u32).collect();
+        let fused = self_attention(&q, &k, &v, &keep, heads).unwrap();
+        let want = composed(&q, &k, &v, &keep, heads);
+        let (f, w) = (
+            fused.to_vec3::<f32>().unwrap(),
+            want.to_vec3::<f32>().unwrap(),
+        );
+        let mut worst = 0f32;
+        for (bi, &len) in lens.iter().enumerate() {
+            for i in 0..t {
+                for c in 0..h {
+                    if i < len {
+                        worst = worst.max((f[bi][i][c] - w[bi][i][c]).abs());
+                    } else {
+                        assert_eq!(f[bi][i][c], 0.0, "padding row {bi}/{i} is zero");
+                    }
+                }
+            }
+        }
+        assert!(worst < 1e-5, "largest difference {worst}");
+        // a wrong head count or shape is an error, not a panic
+        assert!(self_attention(&q, &k, &v, &keep, 5).is_err());
+        assert!(self_attention(&q, &k, &v, &keep[1..], heads).is_err());
+    }
+}

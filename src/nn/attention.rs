@@ -1,9 +1,9 @@
-//! BERT self-attention for inference on CPU f32, fused: for every sentence,
-//! head and real piece, `softmax(q·kᵀ/√d)·v` over the sentence's real
-//! pieces in one pass. It reads q, k and v in their `[B, T, H]` rows (no
-//! head split, transposed copy, score tensor or padded keys) and writes
-//! every head's output back in place; padding rows stay zero, as no real
-//! piece attends to them.
+//! BERT self-attention for inference on CPU f32, fused and without
+//! padding: the real pieces of a batch are packed into `[R, H]` rows, and
+//! for every sentence, head and piece `softmax(q·kᵀ/√d)·v` over the
+//! sentence's pieces is one pass that reads q, k and v in those rows (no
+//! head split, transposed copy of v, score tensor or padded key) and
+//! writes every head's output back in place.
 //!
 //! The composed candle ops (`bert.rs`) stay for training: this kernel has
 //! no backward pass, and callers use it only on tensors that track no
@@ -17,83 +17,93 @@ use super::ops::{exp_neg, with_cpu_f32};
 /// Query rows per parallel work unit.
 const QUERY_ROWS: usize = 16;
 
-/// Self-attention of `heads` heads over `q`, `k` and `v` `[B, T, H]` (CPU
-/// f32), where `keep` `[B·T]` is 1 for the real pieces of each sentence
-/// and 0 for padding: every real row of the result `[B, T, H]` holds, for
-/// each head `h`, `Σ_j softmax_j(q_h·k_{h,j}/√d)·v_{h,j}` over the real
-/// pieces `j` of its sentence, `d = H / heads`; padding rows are zero.
+/// Self-attention of `heads` heads over packed `q`, `k` and `v` `[R, H]`
+/// (CPU f32), where sentence `s` is rows `spans[s].0 .. spans[s].0 +
+/// spans[s].1` (in order, together covering all `R` rows): row `i` of the
+/// result `[R, H]` holds, for each head `h`, `Σ_j softmax_j(q_{h,i}·k_{h,j}
+/// /√d)·v_{h,j}` over the rows `j` of its sentence, `d = H / heads`.
 pub fn self_attention(
     q: &Tensor,
     k: &Tensor,
     v: &Tensor,
-    keep: &[u32],
+    spans: &[(usize, usize)],
     heads: usize,
 ) -> candle_core::Result<Tensor> {
-    let (b, t, h) = q.dims3()?;
-    if k.dims() != q.dims() || v.dims() != q.dims() || keep.len() != b * t {
+    let (r, h) = q.dims2()?;
+    if k.dims() != q.dims() || v.dims() != q.dims() {
         candle_core::bail!(
-            "corplex attention: q {:?}, k {:?}, v {:?}, keep [{}]",
+            "corplex attention: q {:?}, k {:?}, v {:?}",
             q.dims(),
             k.dims(),
-            v.dims(),
-            keep.len()
+            v.dims()
         )
     }
     if heads == 0 || !h.is_multiple_of(heads) {
         candle_core::bail!("corplex attention: {heads} heads for width {h}")
     }
-    let mut out = vec![0f32; b * t * h];
+    let mut at = 0;
+    for &(start, len) in spans {
+        if start != at {
+            candle_core::bail!("corplex attention: a span starts at row {start}, expected {at}")
+        }
+        at += len;
+    }
+    if at != r {
+        candle_core::bail!("corplex attention: spans cover {at} of {r} rows")
+    }
+    let mut out = vec![0f32; r * h];
+    // one mutable block of rows per sentence
+    let mut blocks: Vec<(usize, &mut [f32])> = Vec::with_capacity(spans.len());
+    let mut rest = out.as_mut_slice();
+    for &(start, len) in spans {
+        let (block, tail) = rest.split_at_mut(len * h);
+        blocks.push((start, block));
+        rest = tail;
+    }
     with_cpu_f32(q, "attention", |qs| {
         with_cpu_f32(k, "attention", |ks| {
             with_cpu_f32(v, "attention", |vs| {
-                let s = t * h;
-                out.par_chunks_mut(s.max(1))
-                    .enumerate()
-                    .for_each(|(bi, o)| {
-                        let real: Vec<usize> = (0..t).filter(|&i| keep[bi * t + i] != 0).collect();
-                        let k_t = keys_by_head(&ks[bi * s..(bi + 1) * s], &real, h);
-                        let sent = Sentence {
-                            q: &qs[bi * s..(bi + 1) * s],
-                            k_t: &k_t,
-                            v: &vs[bi * s..(bi + 1) * s],
-                            real: &real,
-                            width: h,
-                            heads,
-                        };
-                        o.par_chunks_mut(QUERY_ROWS * h)
-                            .enumerate()
-                            .for_each(|(c, rows)| sent.rows(c * QUERY_ROWS, rows));
-                    });
+                blocks.into_par_iter().for_each(|(start, o)| {
+                    let rows = start * h..start * h + o.len();
+                    let sent = Sentence {
+                        q: &qs[rows.clone()],
+                        k_t: &keys_by_head(&ks[rows.clone()], h),
+                        v: &vs[rows],
+                        width: h,
+                        heads,
+                    };
+                    o.par_chunks_mut(QUERY_ROWS * h)
+                        .enumerate()
+                        .for_each(|(c, rows)| sent.rows(c * QUERY_ROWS, rows));
+                });
                 Ok(())
             })
         })
     })?;
-    Tensor::from_vec(out, (b, t, h), q.device())
+    Tensor::from_vec(out, (r, h), q.device())
 }
 
-/// The keys of a sentence's real pieces by head, transposed: `[heads, d,
-/// R]` for rows `k` `[T, H]` and the `R` real pieces `real`, so that one
-/// query's scores against all keys are sums of contiguous rows.
-fn keys_by_head(k: &[f32], real: &[usize], h: usize) -> Vec<f32> {
-    let r = real.len();
-    let mut out = vec![0f32; h * r];
-    for (j, &p) in real.iter().enumerate() {
-        // column c of a row is dimension c % d of head c / d: row c of the
-        // `[heads·d, R]` result
-        for (c, &x) in k[p * h..(p + 1) * h].iter().enumerate() {
-            out[c * r + j] = x;
+/// A sentence's keys `k` `[n, H]` by head, transposed: `[heads·d, n]`, so
+/// that one query's scores against all keys are sums of contiguous rows.
+fn keys_by_head(k: &[f32], h: usize) -> Vec<f32> {
+    let n = k.len() / h.max(1);
+    let mut out = vec![0f32; h * n];
+    for (j, row) in k.chunks_exact(h.max(1)).enumerate() {
+        // column c of a row is dimension c % d of head c / d: row c of
+        // the result
+        for (c, &x) in row.iter().enumerate() {
+            out[c * n + j] = x;
         }
     }
     out
 }
 
-/// One sentence's q and v rows `[T, H]`, its keys by head
-/// ([`keys_by_head`]) and its real pieces.
+/// One sentence's q and v rows `[n, H]` and its keys by head
+/// ([`keys_by_head`]).
 struct Sentence<'a> {
     q: &'a [f32],
     k_t: &'a [f32],
     v: &'a [f32],
-    real: &'a [usize],
     width: usize,
     heads: usize,
 }
@@ -120,21 +130,17 @@ impl Sentence<'_> {
     fn rows_generic(&self, first: usize, out: &mut [f32]) {
         let h = self.width;
         let d = h / self.heads;
+        let n = self.q.len() / h;
         let scale = 1.0 / (d as f32).sqrt();
-        let r = self.real.len();
-        let mut p = vec![0f32; r];
-        let last = first + out.len() / h;
-        // the real queries among these rows (real pieces are few past the
-        // sentence's end, so a search per block is cheap)
-        for &i in self.real.iter().filter(|&&i| i >= first && i < last) {
-            let y_row = &mut out[(i - first) * h..(i - first + 1) * h];
+        let mut p = vec![0f32; n];
+        for (i, y_row) in (first..).zip(out.chunks_exact_mut(h)) {
             for head in 0..self.heads {
                 let o = head * d;
                 let qi = &self.q[i * h + o..i * h + o + d];
                 // p = q·kᵀ over all keys at once: Σ_c q_c · (row c of kᵀ)
                 p.fill(0.0);
                 for (c, &qc) in qi.iter().enumerate() {
-                    let row = &self.k_t[(o + c) * r..(o + c + 1) * r];
+                    let row = &self.k_t[(o + c) * n..(o + c + 1) * n];
                     for (pj, &kj) in p.iter_mut().zip(row) {
                         *pj += qc * kj;
                     }
@@ -145,7 +151,7 @@ impl Sentence<'_> {
                 }
                 let sum = lanes_sum(&p);
                 let y = &mut y_row[o..o + d];
-                for (&pj, &j) in p.iter().zip(self.real) {
+                for (j, &pj) in p.iter().enumerate() {
                     for (y, &vv) in y.iter_mut().zip(&self.v[j * h + o..j * h + o + d]) {
                         *y += pj * vv;
                     }
@@ -158,7 +164,6 @@ impl Sentence<'_> {
         }
     }
 }
-
 /// `Σ a`, in eight lanes (so that it vectorizes) and then across.
 #[inline(always)]
 fn lanes_sum(a: &[f32]) -> f32 {
@@ -223,7 +228,7 @@ mod tests {
     }
 
     #[test]
-    fn fused_attention_matches_the_composed_ops_on_real_rows() {
+    fn packed_attention_matches_the_composed_ops_on_real_rows() {
         let dev = Device::Cpu;
         // three sentences of 37 slots (past two query blocks), width 24 =
         // 3 heads of 8; 37, 5 and 1 real pieces
@@ -243,27 +248,31 @@ mod tests {
         let (q, k, v) = (r(1), r(2), r(3));
         let lens = [37, 5, 1];
         let keep: Vec<u32> = (0..b * t).map(|i| (i % t < lens[i / t]) as u32).collect();
-        let fused = self_attention(&q, &k, &v, &keep, heads).unwrap();
         let want = composed(&q, &k, &v, &keep, heads);
+        // the real rows packed, sentence after sentence
+        let real: Vec<u32> = (0..(b * t) as u32)
+            .filter(|&i| keep[i as usize] != 0)
+            .collect();
+        let pack =
+            |x: &Tensor| crate::nn::ops::gather_rows(&x.flatten_to(1).unwrap(), &real).unwrap();
+        let (q, k, v) = (pack(&q), pack(&k), pack(&v));
+        let spans = [(0, 37), (37, 5), (42, 1)];
+        let fused = self_attention(&q, &k, &v, &spans, heads).unwrap();
         let (f, w) = (
-            fused.to_vec3::<f32>().unwrap(),
-            want.to_vec3::<f32>().unwrap(),
+            fused.to_vec2::<f32>().unwrap(),
+            want.flatten_to(1).unwrap().to_vec2::<f32>().unwrap(),
         );
         let mut worst = 0f32;
-        for (bi, &len) in lens.iter().enumerate() {
-            for i in 0..t {
-                for c in 0..h {
-                    if i < len {
-                        worst = worst.max((f[bi][i][c] - w[bi][i][c]).abs());
-                    } else {
-                        assert_eq!(f[bi][i][c], 0.0, "padding row {bi}/{i} is zero");
-                    }
-                }
+        for (row, &i) in f.iter().zip(&real) {
+            for (x, y) in row.iter().zip(&w[i as usize]) {
+                worst = worst.max((x - y).abs());
             }
         }
+        assert_eq!(f.len(), 43);
         assert!(worst < 1e-5, "largest difference {worst}");
         // a wrong head count or shape is an error, not a panic
-        assert!(self_attention(&q, &k, &v, &keep, 5).is_err());
-        assert!(self_attention(&q, &k, &v, &keep[1..], heads).is_err());
+        assert!(self_attention(&q, &k, &v, &spans, 5).is_err());
+        assert!(self_attention(&q, &k, &v, &spans[1..], heads).is_err());
+        assert!(self_attention(&q, &k, &v, &[(0, 37), (38, 5)], heads).is_err());
     }
 }

@@ -241,8 +241,9 @@ impl BertEncoder {
         extra: Option<&Tensor>,
     ) -> CResult<Tensor> {
         let x = self.embed(ids, extra)?;
-        // Inference on CPU runs the fused attention (no gradient, and the
-        // same outputs to rounding); training the composed ops.
+        // Inference on CPU runs the fused attention on the real pieces only
+        // (no gradient; the same outputs to rounding, zero padding rows);
+        // training the composed ops.
         if Self::fused(&x) {
             self.layers_fused(x, mask, None)
         } else {
@@ -252,9 +253,11 @@ impl BertEncoder {
 
     /// The final hidden states of some pieces only, `[R, hidden]`: row `r`
     /// is piece `rows[r]` of the flattened `[B·T]` batch (`b·T + t`), zeros
-    /// where `rows[r]` is `u32::MAX`. In inference on CPU the last layer
-    /// computes only those rows after its attention (a word-level model
-    /// reads one piece per word); otherwise all rows, then those.
+    /// where `rows[r]` is `u32::MAX`. In inference on CPU the layers run on
+    /// the real pieces only (a padding piece's row is zero) and the last
+    /// layer computes only the rows asked for after its attention (a
+    /// word-level model reads one piece per word); otherwise all rows are
+    /// computed, then those returned.
     pub fn forward_rows(
         &self,
         ids: &Tensor,
@@ -320,39 +323,71 @@ impl BertEncoder {
     }
 
     /// The layers with [`crate::nn::attention::self_attention`] (inference
-    /// only) over the embeddings `x` `[B, T, H]`; with `rows`, the last
-    /// layer's output projection and MLP run on those rows only (see
-    /// [`BertEncoder::forward_rows`]).
-    fn layers_fused(&self, mut x: Tensor, mask: &Tensor, rows: Option<&[u32]>) -> CResult<Tensor> {
+    /// only) over the embeddings `x` `[B, T, H]`, on the real pieces alone
+    /// (packed: no padding row is computed). Returns `[B, T, H]` with zero
+    /// padding rows, or with `rows` those rows `[R, H]` (see
+    /// [`BertEncoder::forward_rows`]), the last layer's output projection
+    /// and MLP then running on those rows only.
+    fn layers_fused(&self, x: Tensor, mask: &Tensor, rows: Option<&[u32]>) -> CResult<Tensor> {
+        use crate::nn::ops::gather_rows;
+        let (b, t, h) = x.dims3()?;
         let keep: Vec<u32> = mask
             .to_dtype(candle_core::DType::U32)?
             .flatten_all()?
             .to_vec1()?;
+        // the real pieces packed: sentence s is rows spans[s]; packed[p] is
+        // the packed row of batch piece p (u32::MAX for padding)
+        let mut packed = vec![u32::MAX; b * t];
+        let mut real: Vec<u32> = Vec::with_capacity(b * t);
+        let mut spans = Vec::with_capacity(b);
+        for s in 0..b {
+            let start = real.len();
+            for p in s * t..(s + 1) * t {
+                if keep[p] != 0 {
+                    packed[p] = real.len() as u32;
+                    real.push(p as u32);
+                }
+            }
+            spans.push((start, real.len() - start));
+        }
+        // the rows to return, as packed rows
+        let mut out: Vec<u32> = match rows {
+            None => packed,
+            Some(r) => r
+                .iter()
+                .map(|&p| match p {
+                    u32::MAX => Ok(p),
+                    _ => packed.get(p as usize).copied().ok_or_else(|| {
+                        candle_core::Error::Msg(format!("corplex encoder: row {p} of {}", b * t))
+                    }),
+                })
+                .collect::<CResult<_>>()?,
+        };
+        let mut x = gather_rows(&x.flatten_to(1)?, &real)?; // [R, H]
         let heads = self.config.num_attention_heads;
         let last = self.layers.len().saturating_sub(1);
         for (i, l) in self.layers.iter().enumerate() {
             let (q, k, v) = (l.q.forward(&x)?, l.k.forward(&x)?, l.v.forward(&x)?);
-            let mut y = crate::nn::attention::self_attention(&q, &k, &v, &keep, heads)?;
-            if let Some(r) = rows.filter(|_| i == last) {
-                y = crate::nn::ops::gather_rows(&y.flatten_to(1)?, r)?;
-                x = crate::nn::ops::gather_rows(&x.flatten_to(1)?, r)?;
+            let mut y = crate::nn::attention::self_attention(&q, &k, &v, &spans, heads)?;
+            if rows.is_some() && i == last {
+                // the last layer's projection and MLP on the rows returned
+                // only (zero rows where out is u32::MAX, so that they are
+                // zeroed again below)
+                y = gather_rows(&y, &out)?;
+                x = gather_rows(&x, &out)?;
+                out = (0..out.len() as u32)
+                    .zip(&out)
+                    .map(|(k, &p)| if p == u32::MAX { p } else { k })
+                    .collect();
             }
             x = l.attn_norm.forward(&(l.attn_out.forward(&y)? + &x)?)?;
             let m = l.out.forward(&self.act(&l.inter.forward(&x)?)?)?;
             x = l.out_norm.forward(&(m + &x)?)?;
         }
+        let x = gather_rows(&x, &out)?;
         match rows {
-            None => Ok(x),
-            Some(r) if self.layers.is_empty() => crate::nn::ops::gather_rows(&x.flatten_to(1)?, r),
-            Some(r) => {
-                // the `u32::MAX` rows went through the last layer's
-                // projection and MLP: zero again
-                let same: Vec<u32> = (0..r.len() as u32)
-                    .zip(r)
-                    .map(|(k, &p)| if p == u32::MAX { p } else { k })
-                    .collect();
-                crate::nn::ops::gather_rows(&x, &same)
-            }
+            Some(_) => Ok(x),
+            None => x.reshape((b, t, h)),
         }
     }
 }
@@ -635,13 +670,14 @@ mod tests {
         }
         assert!(worst < 1e-4, "largest difference {worst}");
         // some rows only: the last layer computes those (zeros for MAX)
-        let rows = [0u32, 5, 20, u32::MAX, 21, 29, 42, 43];
+        // (30 is a padding piece: a zero row, as u32::MAX)
+        let rows = [0u32, 5, 20, u32::MAX, 21, 29, 30, 42, 43];
         let part = fast.forward_rows(&ids, &mask, None, &rows).unwrap();
         let part = part.to_vec2::<f32>().unwrap();
         let flat = |r: u32| &g[r as usize / t][r as usize % t];
         for (k, &r) in rows.iter().enumerate() {
-            if r == u32::MAX {
-                assert!(part[k].iter().all(|&x| x == 0.0));
+            if r == u32::MAX || r == 30 {
+                assert!(part[k].iter().all(|&x| x == 0.0), "row {r}");
             } else {
                 let d = part[k].iter().zip(flat(r)).map(|(x, y)| (x - y).abs());
                 assert!(d.fold(0f32, f32::max) < 1e-5, "row {r}");
@@ -650,14 +686,11 @@ mod tests {
         // the composed path's rows agree too, and a row past the batch is
         // an error
         let cpart = composed.forward_rows(&ids, &mask, None, &rows).unwrap();
-        assert!(
-            crate::nn::ops::max_abs_diff(
-                &cpart.detach(),
-                &Tensor::new(part, &Device::Cpu).unwrap()
-            )
-            .unwrap()
-                < 1e-4
-        );
+        let cpart = cpart.detach().to_vec2::<f32>().unwrap();
+        for (k, &r) in rows.iter().enumerate().filter(|&(_, &r)| r != 30) {
+            let d = part[k].iter().zip(&cpart[k]).map(|(x, y)| (x - y).abs());
+            assert!(d.fold(0f32, f32::max) < 1e-4, "composed row {r}");
+        }
         assert!(fast.forward_rows(&ids, &mask, None, &[63]).is_err());
     }
 }

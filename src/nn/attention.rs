@@ -1,9 +1,10 @@
 //! BERT self-attention for inference on CPU f32, fused and without
 //! padding: the real pieces of a batch are packed into `[R, H]` rows, and
 //! for every sentence, head and piece `softmax(q·kᵀ/√d)·v` over the
-//! sentence's pieces is one pass that reads q, k and v in those rows (no
-//! head split, transposed copy of v, score tensor or padded key) and
-//! writes every head's output back in place.
+//! sentence's pieces is one pass. It reads q and v in those rows and the
+//! keys from one copy per sentence transposed by head (no head split,
+//! score tensor or padded key), and writes each head's output into its
+//! columns of the `[R, H]` result.
 //!
 //! The composed candle ops (`bert.rs`) stay for training: this kernel has
 //! no backward pass, and callers use it only on tensors that track no
@@ -38,7 +39,7 @@ pub fn self_attention(
             v.dims()
         )
     }
-    if heads == 0 || !h.is_multiple_of(heads) {
+    if h == 0 || heads == 0 || !h.is_multiple_of(heads) {
         candle_core::bail!("corplex attention: {heads} heads for width {h}")
     }
     let mut at = 0;

@@ -226,7 +226,10 @@ impl BertEncoder {
         }
     }
 
-    /// Hidden states `[B, T, hidden]` for ids `[B, T]` and a 0/1 attention mask.
+    /// Hidden states `[B, T, hidden]` for ids `[B, T]` and a 0/1 attention
+    /// mask. Padding rows are zero in inference on CPU (only the real
+    /// pieces are computed) and computed values elsewhere: read the real
+    /// pieces only.
     pub fn forward(&self, ids: &Tensor, mask: &Tensor) -> CResult<Tensor> {
         self.forward_with(ids, mask, None)
     }
@@ -244,7 +247,7 @@ impl BertEncoder {
         // Inference on CPU runs the fused attention on the real pieces only
         // (no gradient; the same outputs to rounding, zero padding rows);
         // training the composed ops.
-        if Self::fused(&x) {
+        if self.fused(&x) {
             self.layers_fused(x, mask, None)
         } else {
             self.layers_composed(x, mask)
@@ -266,7 +269,7 @@ impl BertEncoder {
         rows: &[u32],
     ) -> CResult<Tensor> {
         let x = self.embed(ids, extra)?;
-        if Self::fused(&x) {
+        if self.fused(&x) {
             return self.layers_fused(x, mask, Some(rows));
         }
         let h = self.layers_composed(x, mask)?;
@@ -292,10 +295,18 @@ impl BertEncoder {
         self.emb_norm.forward(&x)
     }
 
-    /// Whether [`BertEncoder::layers_fused`] may run on `x`: CPU f32 that
-    /// tracks no gradient.
-    fn fused(x: &Tensor) -> bool {
-        x.device().is_cpu() && x.dtype() == candle_core::DType::F32 && !x.track_op()
+    /// Whether [`BertEncoder::layers_fused`] may run on `x`: CPU f32, and
+    /// neither `x` nor any layer's weights track a gradient (inference).
+    fn fused(&self, x: &Tensor) -> bool {
+        let tracked = |l: &Layer| {
+            [&l.q, &l.k, &l.v, &l.attn_out, &l.inter, &l.out]
+                .iter()
+                .any(|lin| lin.w.track_op() || lin.b.track_op())
+        };
+        x.device().is_cpu()
+            && x.dtype() == candle_core::DType::F32
+            && !x.track_op()
+            && !self.layers.iter().any(tracked)
     }
 
     /// The layers as composed candle ops (differentiable; any device).
@@ -331,6 +342,9 @@ impl BertEncoder {
     fn layers_fused(&self, x: Tensor, mask: &Tensor, rows: Option<&[u32]>) -> CResult<Tensor> {
         use crate::nn::ops::gather_rows;
         let (b, t, h) = x.dims3()?;
+        if mask.dims() != [b, t] {
+            candle_core::bail!("corplex encoder: mask {:?} for ids [{b}, {t}]", mask.dims())
+        }
         let keep: Vec<u32> = mask
             .to_dtype(candle_core::DType::U32)?
             .flatten_all()?
@@ -692,5 +706,8 @@ mod tests {
             assert!(d.fold(0f32, f32::max) < 1e-4, "composed row {r}");
         }
         assert!(fast.forward_rows(&ids, &mask, None, &[63]).is_err());
+        // a mask of the wrong shape is an error, not a panic
+        let short = mask.narrow(1, 0, t - 1).unwrap();
+        assert!(fast.forward(&ids, &short).is_err());
     }
 }

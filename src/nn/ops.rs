@@ -1,6 +1,7 @@
 //! Fused LayerNorm with its backward pass, a fast inference GELU
-//! ([`gelu_erf`]), and the CPU storage access that corplex's custom candle
-//! ops share ([`contiguous`], [`contiguous_mut`], [`with_cpu_f32`]).
+//! ([`gelu_erf`]), rows of a matrix ([`gather_rows`]), and the CPU
+//! storage access that corplex's custom candle ops share
+//! ([`contiguous`], [`contiguous_mut`], [`with_cpu_f32`]).
 
 use candle_core::{CpuStorage, Layout, Shape, Tensor, D};
 use rayon::prelude::*;
@@ -244,7 +245,7 @@ struct GeluErf;
 /// Elements per parallel work unit of [`GeluErf`].
 const GELU_CHUNK: usize = 1 << 14;
 
-/// `e^x` for `x ≤ 0` (inputs below −87 give 0), branch-free.
+/// `e^x` for `x ≤ 0` (inputs below −87 give `e^−87`), branch-free.
 #[inline(always)]
 pub(crate) fn exp_neg(x: f32) -> f32 {
     let x = x.max(-87.0);

@@ -198,34 +198,14 @@ fn lanes_max(a: &[f32]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::{Device, D};
+    use candle_core::Device;
 
     /// The composed candle ops of `bert.rs`, as training runs them.
     fn composed(q: &Tensor, k: &Tensor, v: &Tensor, keep: &[u32], heads: usize) -> Tensor {
-        let (b, t, h) = q.dims3().unwrap();
-        let d = h / heads;
-        let split = |y: &Tensor| {
-            y.reshape((b, t, heads, d))
-                .unwrap()
-                .transpose(1, 2)
-                .unwrap()
-                .contiguous()
-                .unwrap()
-        };
+        let (b, t, _) = q.dims3().unwrap();
         let mask = Tensor::from_vec(keep.to_vec(), (b, t), &Device::Cpu).unwrap();
-        let bias = ((mask.to_dtype(candle_core::DType::F32).unwrap() - 1.0).unwrap()
-            * f32::MAX as f64)
-            .unwrap()
-            .reshape((b, 1, 1, t))
-            .unwrap();
-        let att = (split(q).matmul(&split(k).t().unwrap()).unwrap() / (d as f64).sqrt()).unwrap();
-        let att = candle_nn::ops::softmax(&att.broadcast_add(&bias).unwrap(), D::Minus1).unwrap();
-        att.matmul(&split(v))
-            .unwrap()
-            .transpose(1, 2)
-            .unwrap()
-            .reshape((b, t, h))
-            .unwrap()
+        let bias = crate::nn::bert::padding_bias(&mask, candle_core::DType::F32).unwrap();
+        crate::nn::bert::composed_attention(q, k, v, &bias, heads).unwrap()
     }
 
     #[test]

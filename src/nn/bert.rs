@@ -311,26 +311,22 @@ impl BertEncoder {
 
     /// The layers as composed candle ops (differentiable; any device).
     fn layers_composed(&self, mut x: Tensor, mask: &Tensor) -> CResult<Tensor> {
-        let (b, t, h) = x.dims3()?;
-        let nh = self.config.num_attention_heads;
-        let hd = h / nh;
-        // Padding keys get a large negative bias, as transformers does.
-        let bias = ((mask.to_dtype(x.dtype())? - 1.0)? * f32::MAX as f64)?.reshape((b, 1, 1, t))?;
+        let bias = padding_bias(mask, x.dtype())?;
         for l in &self.layers {
-            let split = |y: Tensor| -> CResult<Tensor> {
-                y.reshape((b, t, nh, hd))?.transpose(1, 2)?.contiguous()
-            };
-            let q = split(l.q.forward(&x)?)?;
-            let k = split(l.k.forward(&x)?)?;
-            let v = split(l.v.forward(&x)?)?;
-            let att = (q.matmul(&k.t()?.contiguous()?)? / (hd as f64).sqrt())?;
-            let att = candle_nn::ops::softmax_last_dim(&att.broadcast_add(&bias)?)?;
-            let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, t, h))?;
-            x = l.attn_norm.forward(&(l.attn_out.forward(&y)? + &x)?)?;
-            let m = l.out.forward(&self.act(&l.inter.forward(&x)?)?)?;
-            x = l.out_norm.forward(&(m + &x)?)?;
+            let (q, k, v) = (l.q.forward(&x)?, l.k.forward(&x)?, l.v.forward(&x)?);
+            let y = composed_attention(&q, &k, &v, &bias, self.config.num_attention_heads)?;
+            x = self.after_attention(l, &y, &x)?;
         }
         Ok(x)
+    }
+
+    /// The rest of layer `l` after its attention `y`, on input rows `x`:
+    /// output projection, residual and LayerNorm, then the MLP, residual
+    /// and LayerNorm.
+    fn after_attention(&self, l: &Layer, y: &Tensor, x: &Tensor) -> CResult<Tensor> {
+        let x = l.attn_norm.forward(&(l.attn_out.forward(y)? + x)?)?;
+        let m = l.out.forward(&self.act(&l.inter.forward(&x)?)?)?;
+        l.out_norm.forward(&(m + &x)?)
     }
 
     /// The layers with [`crate::nn::attention::self_attention`] (inference
@@ -394,9 +390,7 @@ impl BertEncoder {
                     .map(|(k, &p)| if p == u32::MAX { p } else { k })
                     .collect();
             }
-            x = l.attn_norm.forward(&(l.attn_out.forward(&y)? + &x)?)?;
-            let m = l.out.forward(&self.act(&l.inter.forward(&x)?)?)?;
-            x = l.out_norm.forward(&(m + &x)?)?;
+            x = self.after_attention(l, &y, &x)?;
         }
         let x = gather_rows(&x, &out)?;
         match rows {
@@ -404,6 +398,34 @@ impl BertEncoder {
             None => x.reshape((b, t, h)),
         }
     }
+}
+
+/// The additive attention bias `[B, 1, 1, T]` of a 0/1 mask `[B, T]`:
+/// padding keys get a large negative number, as transformers does.
+pub(crate) fn padding_bias(mask: &Tensor, dtype: candle_core::DType) -> CResult<Tensor> {
+    let (b, t) = mask.dims2()?;
+    ((mask.to_dtype(dtype)? - 1.0)? * f32::MAX as f64)?.reshape((b, 1, 1, t))
+}
+
+/// Self-attention of `heads` heads over `q`, `k` and `v` `[B, T, H]` as
+/// composed candle ops (differentiable; any device), with `bias`
+/// ([`padding_bias`]) on the scores.
+pub(crate) fn composed_attention(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    bias: &Tensor,
+    heads: usize,
+) -> CResult<Tensor> {
+    let (b, t, h) = q.dims3()?;
+    let hd = h / heads;
+    let split = |y: &Tensor| -> CResult<Tensor> {
+        y.reshape((b, t, heads, hd))?.transpose(1, 2)?.contiguous()
+    };
+    let (q, k, v) = (split(q)?, split(k)?, split(v)?);
+    let att = (q.matmul(&k.t()?.contiguous()?)? / (hd as f64).sqrt())?;
+    let att = candle_nn::ops::softmax_last_dim(&att.broadcast_add(bias)?)?;
+    att.matmul(&v)?.transpose(1, 2)?.reshape((b, t, h))
 }
 
 /// `BertForTokenClassification`.

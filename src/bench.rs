@@ -110,6 +110,68 @@ pub struct BenchRow {
     pub textstat_kincaid: Option<f64>,
     /// corplex words/s ÷ peer words/s.
     pub ratio: Option<f64>,
+    /// Cores' worth of work the machine gave corplex's threads, the mean of
+    /// [`effective_cores`] just before and just after its timed runs: below
+    /// the thread count on a shared host, where corplex (all threads) slows
+    /// more than a one-process peer does.
+    pub effective_cores: f64,
+}
+
+/// How many cores' worth of work `threads` threads get now: `threads` ×
+/// the time of a fixed integer loop on one thread ÷ the time of the same
+/// loop run by each of the `threads` at once (best of three each, about
+/// 0.3 s in all). About `threads` on an idle machine; on a VM whose host
+/// is busy it can fall to 1 while the thread count stays the same.
+pub fn effective_cores(threads: usize) -> f64 {
+    fn spin(n: u64) -> f32 {
+        // independent multiply-adds on 64 lanes: bound by the FP units'
+        // throughput, which two threads on one physical core (SMT
+        // siblings on the host) share, where a chain of integer steps
+        // would run at full speed on both
+        let mut acc = [1.0f32; 64];
+        for _ in 0..n {
+            for a in acc.iter_mut() {
+                *a = *a * 0.999_999 + 1e-6;
+            }
+        }
+        acc.iter().sum()
+    }
+    const STEPS: u64 = 4_000_000;
+    let threads = threads.max(1);
+    let best = |f: &dyn Fn()| {
+        (0..3)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let one = best(&|| {
+        std::hint::black_box(spin(std::hint::black_box(STEPS)));
+    });
+    let all = best(&|| {
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(|| std::hint::black_box(spin(std::hint::black_box(STEPS))));
+            }
+        });
+    });
+    if all > 0.0 {
+        (threads as f64 * one / all).min(threads as f64)
+    } else {
+        threads as f64
+    }
+}
+
+/// A ratio for the table: three decimals below 10 (the accurate
+/// pipeline's 0.365× is not rounded to 0.4×), one above.
+fn ratio_text(v: f64) -> String {
+    if v < 10.0 {
+        format!("{v:.3}x")
+    } else {
+        format!("{v:.1}x")
+    }
 }
 
 /// The data root: flag, else `CORPLEX_DATA`, else `corpora/data`.
@@ -238,6 +300,8 @@ fn whole_process_row(args: &BenchConfig, s: &str, spec: &CorpusSpec) -> Result<B
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/textstat_peer.py");
     let (mut ours, mut theirs) = (f64::INFINITY, f64::INFINITY);
     let mut grade = None;
+    let threads = rayon::current_num_threads();
+    let before = effective_cores(threads);
     for _ in 0..args.repeat.max(1) {
         let t = time_process(
             Command::new(&exe)
@@ -259,6 +323,7 @@ fn whole_process_row(args: &BenchConfig, s: &str, spec: &CorpusSpec) -> Result<B
             theirs = theirs.min(t);
         }
     }
+    let cores = (before + effective_cores(threads)) / 2.0;
     if let Some(py) = &args.python {
         // the peer's grade, from one more (untimed) run
         let out = Command::new(py)
@@ -284,6 +349,7 @@ fn whole_process_row(args: &BenchConfig, s: &str, spec: &CorpusSpec) -> Result<B
         textstat_words_per_s: peer.map(|p| words as f64 / p),
         textstat_kincaid: grade,
         ratio: peer.map(|p| p / ours),
+        effective_cores: cores,
     })
 }
 
@@ -345,12 +411,15 @@ pub fn run(args: &BenchConfig) -> Result<()> {
         }
         let mut best = f64::INFINITY;
         let mut summary = None;
+        let threads = rayon::current_num_threads();
+        let before = effective_cores(threads);
         for _ in 0..args.repeat.max(1) {
             let t = Instant::now();
             let r = analyze_spec(&spec, &opts, &settings, true)?;
             best = best.min(t.elapsed().as_secs_f64());
             summary = Some(r.summary);
         }
+        let cores = (before + effective_cores(threads)) / 2.0;
         let summary = summary.expect("at least one run");
         let words = summary.words.unwrap_or(0);
         let mut row = BenchRow {
@@ -363,6 +432,7 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             textstat_words_per_s: None,
             textstat_kincaid: None,
             ratio: None,
+            effective_cores: cores,
         };
         if let (Some(py), Peer::Spacy) = (&args.python, args.peer) {
             // the best of as many runs as corplex had (spaCy's own speed
@@ -405,12 +475,20 @@ pub fn run(args: &BenchConfig) -> Result<()> {
         }
     };
     println!(
-        "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>9} {:>9}",
-        "corpus", "words", "corplex_s", "corplex_w/s", peer_name, "ratio", "fk_ours", "fk_peer"
+        "{:<12} {:>10} {:>12} {:>14} {:>14} {:>8} {:>6} {:>9} {:>9}",
+        "corpus",
+        "words",
+        "corplex_s",
+        "corplex_w/s",
+        peer_name,
+        "ratio",
+        "cores",
+        "fk_ours",
+        "fk_peer"
     );
     for r in &rows {
         println!(
-            "{:<12} {:>10} {:>12.4} {:>14.0} {:>14} {:>8} {:>9.4} {:>9}",
+            "{:<12} {:>10} {:>12.4} {:>14.0} {:>14} {:>8} {:>6.2} {:>9.4} {:>9}",
             r.corpus,
             r.words,
             r.corplex_s,
@@ -418,7 +496,8 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             r.textstat_words_per_s
                 .map(|v| format!("{v:.0}"))
                 .unwrap_or("-".into()),
-            r.ratio.map(|v| format!("{v:.1}x")).unwrap_or("-".into()),
+            r.ratio.map(ratio_text).unwrap_or("-".into()),
+            r.effective_cores,
             r.corplex_kincaid,
             r.textstat_kincaid
                 .map(|v| format!("{v:.4}"))
@@ -553,4 +632,24 @@ fn group_bench(args: &BenchConfig, specs: &[String], g: &GroupPeer) -> Result<()
         crate::io::write_atomic(out, s.as_bytes())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_ratios_keep_three_decimals() {
+        assert_eq!(ratio_text(0.3646), "0.365x");
+        assert_eq!(ratio_text(9.9996), "10.000x");
+        assert_eq!(ratio_text(40.84), "40.8x");
+    }
+
+    #[test]
+    fn effective_cores_is_at_most_the_threads() {
+        let one = effective_cores(1);
+        assert!(one > 0.0 && one <= 1.0, "{one}");
+        let two = effective_cores(2);
+        assert!(two > 0.0 && two <= 2.0, "{two}");
+    }
 }

@@ -118,10 +118,11 @@ pub struct BenchRow {
 }
 
 /// How many cores' worth of work `threads` threads get now: `threads` ×
-/// the time of a fixed integer loop on one thread ÷ the time of the same
-/// loop run by each of the `threads` at once (best of three each, about
-/// 0.3 s in all). About `threads` on an idle machine; on a VM whose host
-/// is busy it can fall to 1 while the thread count stays the same.
+/// the time of a fixed multiply-add loop on one thread ÷ the time of the
+/// same loop run by each of the `threads` at once (best of three each,
+/// about 0.3 s in all). About `threads` on an idle machine, less when
+/// other work shares the cores (1.3 for two threads on two cores with one
+/// spinning process beside them).
 pub fn effective_cores(threads: usize) -> f64 {
     fn spin(n: u64) -> f32 {
         // independent multiply-adds on 64 lanes: bound by the FP units'

@@ -13,7 +13,7 @@ fn main() -> candle_core::Result<()> {
     let rows: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(4096);
     let reps: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
     let dev = Device::Cpu;
-    println!("threads {}", rayon::current_num_threads());
+    println!("threads {}", candle_core::utils::get_num_threads());
     // (in, out) of the encoder's linear layers: Q/K/V/output, MLP up, down
     for (k, n) in [(384usize, 384usize), (384, 1536), (1536, 384)] {
         let x = Tensor::randn(0f32, 1.0, (rows, k), &dev)?;

@@ -110,26 +110,30 @@ pub struct BenchRow {
     pub textstat_kincaid: Option<f64>,
     /// corplex words/s ÷ peer words/s.
     pub ratio: Option<f64>,
-    /// Cores' worth of work the machine gave corplex's threads, the mean of
-    /// [`effective_cores`] just before and just after its timed runs: below
-    /// the thread count on a shared host, where corplex (all threads) slows
-    /// more than a one-process peer does.
+    /// Cores' worth of work the machine gave corplex's threads: the mean of
+    /// [`effective_cores`] just before corplex's timed runs, just after
+    /// them and, when a peer ran, after the peer's runs. Below the same
+    /// machine's idle reading, other work shared the cores, and corplex
+    /// (all threads) slows more than a one-process peer does.
     pub effective_cores: f64,
 }
 
 /// How many cores' worth of work `threads` threads get now: `threads` ×
 /// the time of a fixed multiply-add loop on one thread ÷ the time of the
-/// same loop run by each of the `threads` at once (best of three each,
-/// about 0.3 s in all). About `threads` on an idle machine, less when
-/// other work shares the cores (1.3 for two threads on two cores with one
-/// spinning process beside them).
+/// same loop run by each of the `threads` at once (best of three each;
+/// the loop is sized to about 50 ms on one thread, so a call takes about
+/// 0.5 s in any build). A `threads` of 0 counts as 1, and the result is at
+/// most `threads`. Compare it with the same machine's idle reading: about
+/// the physical cores on an idle machine (threads on SMT siblings share
+/// the FP units), less when other work shares the cores (1.3 for two
+/// threads on two cores with one spinning process beside them).
 pub fn effective_cores(threads: usize) -> f64 {
     fn spin(n: u64) -> f32 {
-        // independent multiply-adds on 64 lanes: bound by the FP units'
-        // throughput, which two threads on one physical core (SMT
-        // siblings on the host) share, where a chain of integer steps
-        // would run at full speed on both
-        let mut acc = [1.0f32; 64];
+        // independent multiply-adds on 64 lanes (each seeded apart): bound
+        // by the FP units' throughput, which threads on one physical core
+        // share, where a chain of integer steps would run at full speed on
+        // both
+        let mut acc: [f32; 64] = std::array::from_fn(|i| 1.0 + i as f32 * 1e-3);
         for _ in 0..n {
             for a in acc.iter_mut() {
                 *a = *a * 0.999_999 + 1e-6;
@@ -137,27 +141,38 @@ pub fn effective_cores(threads: usize) -> f64 {
         }
         acc.iter().sum()
     }
-    const STEPS: u64 = 4_000_000;
-    let threads = threads.max(1);
-    let best = |f: &dyn Fn()| {
+    let time = |n: u64, threads: usize| {
         (0..3)
             .map(|_| {
                 let t = Instant::now();
-                f();
+                if threads == 1 {
+                    std::hint::black_box(spin(std::hint::black_box(n)));
+                } else {
+                    std::thread::scope(|s| {
+                        for _ in 0..threads {
+                            s.spawn(|| std::hint::black_box(spin(std::hint::black_box(n))));
+                        }
+                    });
+                }
                 t.elapsed().as_secs_f64()
             })
             .fold(f64::INFINITY, f64::min)
     };
-    let one = best(&|| {
-        std::hint::black_box(spin(std::hint::black_box(STEPS)));
-    });
-    let all = best(&|| {
-        std::thread::scope(|s| {
-            for _ in 0..threads {
-                s.spawn(|| std::hint::black_box(spin(std::hint::black_box(STEPS))));
-            }
-        });
-    });
+    let threads = threads.max(1);
+    // size the loop to the build and the machine: ~50 ms on one thread
+    let mut n = 1u64 << 12;
+    let one = loop {
+        let t = time(n, 1);
+        if t >= 0.05 || n >= 1 << 40 {
+            break t;
+        }
+        n = if t > 0.0 {
+            ((n as f64) * (0.06 / t).min(64.0)) as u64 + 1
+        } else {
+            n * 64
+        };
+    };
+    let all = time(n, threads);
     if all > 0.0 {
         (threads as f64 * one / all).min(threads as f64)
     } else {
@@ -166,9 +181,10 @@ pub fn effective_cores(threads: usize) -> f64 {
 }
 
 /// A ratio for the table: three decimals below 10 (the accurate
-/// pipeline's 0.365× is not rounded to 0.4×), one above.
+/// pipeline's 0.365× is not rounded to 0.4×), one from 10 on (a value
+/// that rounds to 10.000 is 10.0×).
 fn ratio_text(v: f64) -> String {
-    if v < 10.0 {
+    if (v * 1000.0).round() < 10_000.0 {
         format!("{v:.3}x")
     } else {
         format!("{v:.1}x")
@@ -420,7 +436,7 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             best = best.min(t.elapsed().as_secs_f64());
             summary = Some(r.summary);
         }
-        let cores = (before + effective_cores(threads)) / 2.0;
+        let mid = effective_cores(threads);
         let summary = summary.expect("at least one run");
         let words = summary.words.unwrap_or(0);
         let mut row = BenchRow {
@@ -433,7 +449,7 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             textstat_words_per_s: None,
             textstat_kincaid: None,
             ratio: None,
-            effective_cores: cores,
+            effective_cores: (before + mid) / 2.0,
         };
         if let (Some(py), Peer::Spacy) = (&args.python, args.peer) {
             // the best of as many runs as corplex had (spaCy's own speed
@@ -459,6 +475,9 @@ pub fn run(args: &BenchConfig) -> Result<()> {
             row.textstat_words_per_s = Some(pw / secs);
             row.textstat_kincaid = p["grade"].as_f64();
             row.ratio = Some(row.corplex_words_per_s / (pw / secs));
+        }
+        if args.python.is_some() {
+            row.effective_cores = (before + mid + effective_cores(threads)) / 3.0;
         }
         rows.push(row);
     }
@@ -642,7 +661,8 @@ mod tests {
     #[test]
     fn small_ratios_keep_three_decimals() {
         assert_eq!(ratio_text(0.3646), "0.365x");
-        assert_eq!(ratio_text(9.9996), "10.000x");
+        assert_eq!(ratio_text(9.9994), "9.999x");
+        assert_eq!(ratio_text(9.9996), "10.0x");
         assert_eq!(ratio_text(40.84), "40.8x");
     }
 

@@ -69,17 +69,14 @@ fn bench_whole_process_runs() {
     assert_eq!(rows[0]["words"], 6);
     assert!(rows[0]["corplex_s"].as_f64().unwrap() > 0.0);
     // the cores the machine gave, measured: more than none, at most the
-    // threads
+    // threads the run printed
+    let threads: f64 = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("threads: "))
+        .and_then(|n| n.trim().parse().ok())
+        .expect("a `threads: N` line");
     let cores = rows[0]["effective_cores"].as_f64().unwrap();
-    let threads = std::env::var("RAYON_NUM_THREADS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-        .unwrap_or(0)
-        .max(std::thread::available_parallelism().map_or(1, |n| n.get()));
-    assert!(
-        cores > 0.0 && cores <= threads as f64,
-        "{cores} of {threads}"
-    );
+    assert!(cores > 0.0 && cores <= threads, "{cores} of {threads}");
     // no --python: the peer is not timed
     assert!(rows[0]["peer_s"].is_null());
     // only the textstat peer has a whole-process mode

@@ -183,7 +183,7 @@ pub fn effective_cores(threads: usize) -> f64 {
 /// A ratio for the table: three decimals below 10 (the accurate
 /// pipeline's 0.365× is not rounded to 0.4×), one from 10 on (a value
 /// that rounds to 10.000 is 10.0×).
-fn ratio_text(v: f64) -> String {
+pub(crate) fn ratio_text(v: f64) -> String {
     if (v * 1000.0).round() < 10_000.0 {
         format!("{v:.3}x")
     } else {
@@ -643,7 +643,7 @@ fn group_bench(args: &BenchConfig, specs: &[String], g: &GroupPeer) -> Result<()
             r.words.map(|w| w.to_string()).unwrap_or("-".into()),
             r.corplex_s,
             opt(r.peer_s, &|v| format!("{v:.4}")),
-            opt(r.ratio, &|v| format!("{v:.1}x")),
+            opt(r.ratio, &ratio_text),
             opt(r.max_abs_diff, &|v| format!("{v:.2e}")),
         );
     }

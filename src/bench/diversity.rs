@@ -220,7 +220,7 @@ pub fn run(args: &BenchConfig, specs: &[String]) -> Result<()> {
             r.items,
             r.corplex_s,
             o(r.peer_s, 4),
-            r.ratio.map(|v| format!("{v:.1}x")).unwrap_or("-".into()),
+            r.ratio.map(super::ratio_text).unwrap_or("-".into()),
             o(r.corplex_value, 4),
             o(r.peer_value, 4),
         );

@@ -85,11 +85,12 @@ pub fn self_attention(
 }
 
 /// A sentence's keys `k` `[n, H]` by head, transposed: `[heads·d, n]`, so
-/// that one query's scores against all keys are sums of contiguous rows.
+/// that one query's scores against all keys are sums of contiguous rows
+/// (`h` > 0: [`self_attention`] checks it).
 fn keys_by_head(k: &[f32], h: usize) -> Vec<f32> {
-    let n = k.len() / h.max(1);
+    let n = k.len() / h;
     let mut out = vec![0f32; h * n];
-    for (j, row) in k.chunks_exact(h.max(1)).enumerate() {
+    for (j, row) in k.chunks_exact(h).enumerate() {
         // column c of a row is dimension c % d of head c / d: row c of
         // the result
         for (c, &x) in row.iter().enumerate() {
@@ -165,6 +166,7 @@ impl Sentence<'_> {
         }
     }
 }
+
 /// `Σ a`, in eight lanes (so that it vectorizes) and then across.
 #[inline(always)]
 fn lanes_sum(a: &[f32]) -> f32 {
